@@ -1,0 +1,43 @@
+"""Synchronous event dispatch in a fixed, documented order.
+
+Every event goes first to the model's bookkeeping (``apply``: bring the continuous state to the
+event time and switch modes), then to the trace, then to each listener in subscription order.
+A listener may issue commands (change a motion); the kernel re-predicts what they invalidate
+once dispatch returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Protocol
+
+from des.events import Event
+
+
+class Listener(Protocol):
+    """What a policy, estimator or monitor implements to hear events.
+
+    ``on_event`` is called synchronously, after the model has applied the event, with the
+    event and the model's read-only view of the state at the event time.
+    """
+
+    def on_event(self, event: Event, view: object) -> None: ...
+
+
+class EventBus:
+    """Dispatches events: bookkeeping first, then listeners in subscription order."""
+
+    def __init__(self, bookkeeping: Callable[[Event], None], view: object) -> None:
+        self._bookkeeping = bookkeeping
+        self._view = view
+        self._listeners: list[tuple[Listener, frozenset[str] | None]] = []
+
+    def subscribe(self, listener: Listener, kinds: Iterable[str] | None = None) -> None:
+        """Add a listener for the given event kinds (all kinds when ``kinds`` is None)."""
+        self._listeners.append((listener, None if kinds is None else frozenset(kinds)))
+
+    def publish(self, event: Event) -> None:
+        self._bookkeeping(event)
+        for listener, kinds in self._listeners:
+            if kinds is None or event.kind in kinds:
+                listener.on_event(event, self._view)

@@ -1,0 +1,114 @@
+"""The event-driven engine: one SimPy process per active component.
+
+A component (an agent, a target) predicts its own next event from the model's current state.
+Its process waits for that time or for a replan signal, whichever comes first; on the timeout
+it publishes the event through the bus, on a signal it predicts again. Events never come from
+a clock: every wake-up time is a predicted event time (DESIGN section 2, "SimPy processes").
+
+Simultaneous events: wake-ups are scheduled with a SimPy priority computed from the event
+(kind rank, then target, then agent; see the model's ``rank``), so events predicted for the
+same instant fire in that order. An event that only becomes predictable because of another
+(its cause) is scheduled after the cause fires and so comes after it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable
+from typing import Protocol
+
+import simpy
+
+from des.bus import EventBus
+from des.events import Event
+from des.trace import Trace
+
+
+class RankedTimeout(simpy.events.Event):
+    """A timeout with a chosen scheduling priority (SimPy's own Timeout always uses NORMAL).
+
+    SimPy orders its queue by (time, priority, insertion); priorities 0 and 1 are SimPy's own
+    URGENT and NORMAL, so ranked wake-ups use 2 and above and run after SimPy's bookkeeping.
+    """
+
+    def __init__(self, env: simpy.Environment, delay: float, priority: int) -> None:
+        super().__init__(env)
+        self._ok = True
+        self._value = None
+        env.schedule(self, priority, delay)
+
+
+class Component(Protocol):
+    """Something that knows when its next event happens.
+
+    ``predict`` returns ``(time, event)`` for the next wake-up, where ``event`` may be None for a
+    silent mode boundary (e.g. a packet that changes no mode), or None when nothing is pending.
+    """
+
+    def predict(self) -> tuple[float, Event | None] | None: ...
+
+    def wake(self, time: float) -> Event | None:
+        """Called at a silent wake-up; may return an event to publish after all."""
+        ...
+
+
+class Simulation:
+    """SimPy environment + event bus + trace for one run over [0, horizon).
+
+    ``apply`` is the model's bookkeeping: it brings the state to the event time, switches modes
+    and returns the keys of the components whose predictions the event invalidated.
+    ``rank`` orders simultaneous events (a non-negative int, smaller first).
+    """
+
+    def __init__(
+        self,
+        horizon: float,
+        apply: Callable[[Event], set[Hashable]],
+        view: object,
+        rank: Callable[[Event], int],
+    ) -> None:
+        self.horizon = horizon
+        self.env = simpy.Environment()
+        self.trace = Trace()
+        self._apply = apply
+        self._rank = rank
+        self._signals: dict[Hashable, simpy.Event] = {}
+        self._components: dict[Hashable, Component] = {}
+        self.bus = EventBus(self._bookkeeping, view)
+        self.bus.subscribe(self.trace)
+
+    def _bookkeeping(self, event: Event) -> None:
+        self.replan(self._apply(event))
+
+    def add(self, key: Hashable, component: Component) -> None:
+        self._components[key] = component
+        self.env.process(self._run(key, component))
+
+    def replan(self, keys: set[Hashable]) -> None:
+        """Make the given components predict again (after a mode change or a command)."""
+        for key in sorted(keys, key=repr):
+            signal = self._signals.get(key)
+            if signal is not None and not signal.triggered:
+                signal.succeed()
+
+    def _run(self, key: Hashable, component: Component):
+        env = self.env
+        while True:
+            signal = env.event()
+            self._signals[key] = signal
+            prediction = component.predict()
+            if prediction is None or prediction[0] >= self.horizon:
+                yield signal
+                continue
+            time, event = prediction
+            priority = 2 + (self._rank(event) if event is not None else 0)
+            yield RankedTimeout(env, max(0.0, time - env.now), priority) | signal
+            if signal.triggered:
+                continue
+            if event is None:
+                event = component.wake(time)
+                if event is None:
+                    continue
+            self.bus.publish(event)
+
+    def run(self) -> None:
+        self.env.run(until=self.horizon)

@@ -1,0 +1,61 @@
+"""Integrals of smooth flows over one mode: fixed high-order Gauss-Legendre quadrature.
+
+Within a mode of the hybrid system every integrand (p(t), the idling function (4.15), the J4
+integrand (4.20)) is smooth, so composite Gauss-Legendre with a few panels is accurate to near
+machine precision; no time step is involved (DESIGN section 2, "Lazy continuous state").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+
+import numpy as np
+
+ORDER = 12
+
+
+@lru_cache(maxsize=8)
+def _reference(order: int) -> tuple[np.ndarray, np.ndarray]:
+    x, w = np.polynomial.legendre.leggauss(order)
+    return x, w
+
+
+def nodes(a: float, b: float, max_panel: float, order: int = ORDER) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre nodes and weights on [a, b] with panels no longer than
+    ``max_panel``. Returns empty arrays when b <= a."""
+    if b <= a:
+        return np.empty(0), np.empty(0)
+    panels = max(1, int(np.ceil((b - a) / max_panel)))
+    edges = np.linspace(a, b, panels + 1)
+    x, w = _reference(order)
+    half = 0.5 * np.diff(edges)
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+    weights = (half[:, None] * w[None, :]).ravel()
+    return t, weights
+
+
+def integrate(f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float) -> float:
+    """The integral of a smooth vectorized ``f`` over [a, b]."""
+    t, w = nodes(a, b, max_panel)
+    return float(w @ f(t)) if t.size else 0.0
+
+
+def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
+    """The integrals of ``f`` from ``a`` to each of the ``ts`` (any order, all >= a).
+
+    One Gauss-Legendre rule per gap between consecutive sorted points, then a running sum, so
+    the cost is linear in ``len(ts)``.
+    """
+    ts = np.asarray(ts, dtype=float)
+    order_idx = np.argsort(ts, kind="stable")
+    pts = np.concatenate(([a], ts[order_idx]))
+    x, w = _reference(order)
+    half = 0.5 * np.diff(pts)
+    mid = 0.5 * (pts[:-1] + pts[1:])
+    nodes_ = mid[:, None] + half[:, None] * x[None, :]
+    pieces = (f(nodes_.ravel()).reshape(nodes_.shape) * w[None, :]).sum(axis=1) * half
+    out = np.empty_like(ts)
+    out[order_idx] = np.cumsum(pieces)
+    return out

@@ -1,0 +1,120 @@
+"""Exact event times: closed forms where they exist, safe bracketing otherwise.
+
+No guard is ever sampled on a fixed step. Three tools:
+
+* :func:`disk_interval` solves a straight leg's distance guard ``|p + u t - w| = r`` in closed
+  form (a quadratic), so even a chord 1e-4 long through a disk gives both crossings.
+* :func:`trig_roots` finds every real root of a trigonometric polynomial (a closed curve's
+  distance guard (4.70), (4.74) is one) from the companion matrix of its Laurent polynomial.
+* :func:`first_root` finds the first zero of a guard with a known bound on its second
+  derivative by conservative advancement: from g(t) > 0 it steps by the largest h for which
+  g(t) + g'(t) h - K h^2 / 2 > 0, a lower bound of g, so it can never step over a crossing;
+  once a Newton probe brackets a sign change it finishes with ``brentq``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.optimize import brentq
+
+
+def disk_interval(p: np.ndarray, u: np.ndarray, w: np.ndarray, r: float) -> tuple[float, float] | None:
+    """The times (t_in, t_out) when ``p + u t`` is inside the disk (w, r), or None.
+
+    Returns None when the line misses the disk or only touches it (zero-length contact).
+    Uses the numerically stable quadratic formula.
+    """
+    d = p - w
+    a = float(u @ u)
+    b = float(d @ u)
+    c = float(d @ d) - r * r
+    if a == 0.0:
+        return None
+    disc = b * b - a * c
+    if disc <= 0.0:
+        return None
+    sq = np.sqrt(disc)
+    # roots of a t^2 + 2 b t + c: (-b -+ sq) / a, computed without cancellation
+    q = -(b + np.copysign(sq, b))
+    t1, t2 = q / a, c / q if q != 0.0 else -b / a
+    return (min(t1, t2), max(t1, t2))
+
+
+def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7) -> np.ndarray:
+    """Real roots in [0, period) of g(u) = sum_k coef[k] e^{i k (2 pi u / period)}, k = -K..K.
+
+    ``coef`` holds the complex coefficients for k = -K..K (length 2K+1, Hermitian so g is real).
+    Roots of z^K g(z) on the unit circle are the real roots; each is polished by Newton steps
+    on g itself. Double (tangent) roots come out as a close pair and are dropped by the
+    caller's sign test, which is what a zero-length contact should give.
+    """
+    coef = np.asarray(coef, dtype=complex)
+    K = (coef.size - 1) // 2
+    poly = coef[::-1]  # highest power first: z^{2K} ... z^0 of z^K g(z)
+    nz = np.flatnonzero(np.abs(poly) > 1e-14 * np.abs(poly).max())
+    if nz.size == 0:
+        return np.empty(0)
+    z = np.roots(poly[nz[0] : nz[-1] + 1])
+    z = z[np.abs(np.abs(z) - 1.0) < tol * max(1.0, K)]
+    theta = np.mod(np.angle(z), 2.0 * np.pi)
+    k = np.arange(-K, K + 1)
+    for _ in range(3):  # Newton polish on the real function
+        e = np.exp(1j * np.outer(theta, k))
+        g = (e @ coef).real
+        dg = (e @ (1j * k * coef)).real
+        step = np.where(dg != 0.0, g / np.where(dg != 0.0, dg, 1.0), 0.0)
+        theta = np.mod(theta - step, 2.0 * np.pi)
+    return np.sort(theta) * period / (2.0 * np.pi)
+
+
+def trig_coefficients(samples: np.ndarray) -> np.ndarray:
+    """Coefficients k = -K..K of the trigonometric polynomial interpolating ``samples`` taken at
+    u_n = 2 pi n / N (exact when the degree K satisfies 2K + 1 <= N)."""
+    N = samples.size
+    c = np.fft.fft(samples) / N
+    K = (N - 1) // 2
+    return np.concatenate((c[N - K :], c[: K + 1]))
+
+
+def first_root(
+    g: Callable[[float], float],
+    dg: Callable[[float], float],
+    a: float,
+    b: float,
+    curvature_bound: float,
+    gtol: float,
+    xtol: float,
+    max_steps: int = 100_000,
+) -> float | None:
+    """The first t in [a, b] with g(t) = 0 for g(a) > 0, or None if g stays positive.
+
+    ``curvature_bound`` K must bound |g''| on [a, b]. With d = g'(t) < 0, g lies between
+    L(s) = g + d s - K s^2/2 and U(s) = g + d s + K s^2/2; if U has a root s1 then g is strictly
+    decreasing on [0, s1] (s1 < |d|/K), so the first root is the only one in [s_L, s1], with s_L
+    the root of L: ``brentq`` on that bracket. Otherwise step by s_L, which cannot skip a root.
+    A touch (g within ``gtol`` of 0 without crossing) counts as a root.
+    """
+    K = max(curvature_bound, 1e-300)
+    t, gt = a, g(a)
+    for _ in range(max_steps):
+        if gt <= gtol:
+            return t
+        d = dg(t)
+        s_low = (d + np.sqrt(d * d + 2.0 * K * gt)) / K
+        if d < 0.0 and d * d > 2.0 * K * gt:
+            s_up = (-d - np.sqrt(d * d - 2.0 * K * gt)) / K
+            hi = min(b, t + s_up)
+            lo = min(t + s_low, hi)
+            g_hi = g(hi)
+            if g_hi <= 0.0:
+                g_lo = g(lo)
+                return lo if g_lo <= 0.0 else brentq(g, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps)
+            if hi == b:  # strictly decreasing up to b and still positive
+                return None
+        if t + s_low >= b:
+            return b if g(b) <= gtol else None
+        t += s_low
+        gt = g(t)
+    raise RuntimeError("first_root: no convergence (is the curvature bound right?)")

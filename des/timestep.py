@@ -1,0 +1,40 @@
+"""The time-driven reference engine: the same model stepped with a fixed dt.
+
+It exists to validate the event-driven engine (results converge as dt -> 0) and to measure
+what event-driven buys (thesis Figure 1.1). The model supplies ``step(t, h)``, which advances
+its state by one explicit step using its own flow functions and returns the events it detected
+in that step (stamped at the step's end); nothing about the model is re-implemented here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from des.events import Event
+from des.trace import Trace
+
+
+class Steppable(Protocol):
+    def step(self, t: float, h: float) -> list[Event]: ...
+
+
+def run_fixed_step(
+    model: Steppable, horizon: float, dt: float, on_step: Callable[[float], None] | None = None
+) -> Trace:
+    """Step ``model`` over [0, horizon] with steps of ``dt`` (the last one shortened);
+    ``on_step(t)`` is called before each step (e.g. to sample the state for plots)."""
+    if not dt > 0.0:
+        raise ValueError(f"dt: must be positive, got {dt}")
+    trace = Trace()
+    n = int(np.ceil(horizon / dt - 1e-9))
+    for k in range(n):
+        t = k * dt
+        h = min(dt, horizon - t)
+        if on_step is not None:
+            on_step(t)
+        for event in model.step(t, h):
+            trace.on_event(event, None)
+    return trace

@@ -1,0 +1,44 @@
+"""The trace of a run: every event, plus values a listener asked to record, as a DataFrame."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from des.events import Event
+
+EVENT_COLUMNS = ["time", "kind", "target", "agent", "exogenous"]
+
+
+class Trace:
+    """Collects events in dispatch order (which is time order)."""
+
+    def __init__(self) -> None:
+        self.events: list[Event] = []
+        self.records: list[dict] = []
+
+    def on_event(self, event: Event, view: object) -> None:
+        self.events.append(event)
+
+    def record(self, **values: float) -> None:
+        """Keep extra values at the current event (e.g. a state a listener wants plotted)."""
+        self.records.append(values)
+
+    def to_frame(self) -> pd.DataFrame:
+        """Events as a DataFrame: time, kind, target, agent (nullable Int64), exogenous."""
+        frame = pd.DataFrame(
+            {
+                "time": pd.Series([e.time for e in self.events], dtype="float64"),
+                "kind": pd.Series([e.kind for e in self.events], dtype="object"),
+                "target": pd.array([e.target for e in self.events], dtype="Int64"),
+                "agent": pd.array([e.agent for e in self.events], dtype="Int64"),
+                "exogenous": pd.Series([e.exogenous for e in self.events], dtype="bool"),
+            },
+            columns=EVENT_COLUMNS,
+        )
+        return frame
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for e in self.events:
+            out[e.kind] = out.get(e.kind, 0) + 1
+        return dict(sorted(out.items()))

@@ -1,0 +1,483 @@
+"""The data-harvesting hybrid system of Chapter 4 (and the collection system of Chapter 3).
+
+State (4.1): target queues X_i, on-board queues Z_ij, base queues Y_i, agent positions s_j.
+Dynamics (4.5)-(4.9) with p(w, v) = max(0, 1 - d / r). Modes switch only at the seven events
+of Table 4.1:
+
+=========  ==========================================  ==========
+kind       what happens                                exogenous
+=========  ==========================================  ==========
+``xi0``    X_i hits 0 while agent j collects           no
+``xi+``    X_i leaves 0 (sigma > mu p, or a packet)    no / yes (packet)
+``zeta0``  Z_ij hits 0 while agent j delivers          no
+``delta+`` agent j leaves target i's range             no
+``delta0`` agent j enters target i's range             no
+``base+``  agent j leaves the base's range             no
+``base0``  agent j enters the base's range             no
+=========  ==========================================  ==========
+
+Assumption A4: one agent is connected to a target at a time. The connected agent is the one
+that entered first; it stays connected until it leaves the range (``delta+``); the connection
+then moves to the in-range agent with the largest p_ij (the closest, relative to its range),
+lowest index on ties. At t = 0 the same rule picks among the agents already in range.
+
+Between events the state is lazy: every quantity is its value at the last event plus a closed
+form or Gauss-Legendre integral of its flow (:meth:`HarvestingSystem.values`). Collected data
+are moved, never created: the amount leaving X_i is the amount entering Z_ij, so the
+conservation law X + Z + Y = X(0) + arrivals holds to rounding.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+
+import numpy as np
+from scipy.optimize import brentq
+
+from des import quadrature
+from des.events import Event
+from des.roots import first_root
+from des.rng import RandomStreams
+from models.arrivals import Arrivals, build_arrivals
+from models.motion import Motion, build_motion
+from models.objective import Objective
+from models.spec import MissionSpec
+
+KINDS = ("delta+", "base+", "xi0", "zeta0", "xi+", "delta0", "base0")
+KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
+"""Order of simultaneous events: leaving before emptying before entering (then target, agent)."""
+
+QUAD_PANEL = 0.25  # longest Gauss-Legendre panel for the objective, in time units
+
+
+def rank(event: Event) -> int:
+    """Tie-break key for events at the same instant: kind, then target, then agent."""
+    target = -1 if event.target is None else event.target
+    agent = -1 if event.agent is None else event.agent
+    return KIND_RANK[event.kind] * 10**9 + (target + 1) * 10**4 + (agent + 1)
+
+
+class HarvestingView:
+    """Read-only view of the state for listeners (policies, estimators, monitors)."""
+
+    def __init__(self, system: HarvestingSystem) -> None:
+        self._s = system
+
+    @property
+    def time(self) -> float:
+        return self._s.time
+
+    @property
+    def X(self) -> np.ndarray:
+        return self._s.X.copy()
+
+    @property
+    def Z(self) -> np.ndarray:
+        return self._s.Z.copy()
+
+    @property
+    def Y(self) -> np.ndarray:
+        return self._s.Y.copy()
+
+    @property
+    def connected(self) -> tuple[int, ...]:
+        """Agent connected to each target (-1: none)."""
+        return tuple(int(c) for c in self._s.connected)
+
+    def positions(self) -> np.ndarray:
+        return self._s.positions(np.array([self._s.time]))[:, 0, :]
+
+    @property
+    def arrived(self) -> float:
+        return self._s.arrived(self._s.time)
+
+
+class HarvestingSystem:
+    """One sample path of the harvesting (or collection) hybrid system."""
+
+    def __init__(self, spec: MissionSpec, seed: int) -> None:
+        self.spec = spec
+        self.T = spec.horizon
+        self.M, self.N = spec.M, spec.N
+        self.delivers = spec.delivers
+        streams = RandomStreams(seed)
+        self.w = np.array([t.position for t in spec.targets], dtype=float)
+        self.r = np.array([[t.range_for(j) for j in range(self.N)] for t in spec.targets], dtype=float)
+        self.mu = np.array([[t.rate_for(j) for j in range(self.N)] for t in spec.targets], dtype=float)
+        self.beta = np.array([a.deliver_rate for a in spec.agents], dtype=float)
+        self.wB = np.asarray(spec.base.position, float) if self.delivers else None
+        self.rB = np.array([spec.base.range_for(j) for j in range(self.N)], float) if self.delivers else None
+        self.motions: list[Motion] = [build_motion(a, spec) for a in spec.agents]
+        self.arrivals: list[Arrivals] = [
+            build_arrivals(t.arrival, self.T, streams.stream(f"arrival/{i}")) for i, t in enumerate(spec.targets)
+        ]
+        self.objective = Objective(spec)
+        self.view = HarvestingView(self)
+
+        self.time = 0.0
+        self.X = np.array([t.initial for t in spec.targets], dtype=float)
+        self.X0_total = float(self.X.sum())
+        self.Z = np.zeros((self.M, self.N))
+        self.Y = np.zeros(self.M)
+        self.integrals = np.zeros(4)  # int J1..J4 dt so far
+        self.z_positive = np.zeros((self.M, self.N), dtype=bool)
+        self._build_schedules()
+        self.connected = np.full(self.M, -1)
+        for i in range(self.M):
+            self._reconnect(i)
+        self.empty = np.zeros(self.M, dtype=bool)  # X_i = 0 while collected at rate sigma_i
+        for i in range(self.M):
+            c = self.connected[i]
+            if c >= 0 and self.X[i] == 0.0:
+                self.empty[i] = self._sigma(i, 0.0) <= self.mu[i, c] * self._p(i, c, 0.0)
+
+    # ------------------------------------------------------------------ geometry
+    def _build_schedules(self) -> None:
+        """Every range crossing of every agent over [0, T], from its motion, in closed form."""
+        self.inside = np.zeros((self.M, self.N), dtype=bool)
+        self.at_base = np.zeros(self.N, dtype=bool)
+        self.schedule: list[list[tuple[float, str, int | None]]] = []
+        self.exits = {}
+        for j, motion in enumerate(self.motions):
+            entries: list[tuple[float, str, int | None]] = []
+            disks = [(i, self.w[i], self.r[i, j]) for i in range(self.M)]
+            if self.delivers:
+                disks.append((None, self.wB, self.rB[j]))
+            for i, w, r in disks:
+                leaving = []
+                for start, end in motion.intervals(w, r, 0.0, self.T):
+                    if start <= 0.0:
+                        if i is None:
+                            self.at_base[j] = True
+                        else:
+                            self.inside[i, j] = True
+                    else:
+                        entries.append((start, "delta0" if i is not None else "base0", i))
+                    if end < self.T:
+                        entries.append((end, "delta+" if i is not None else "base+", i))
+                        leaving.append(end)
+                if i is not None:
+                    self.exits[i, j] = np.array(leaving)
+            entries.sort(key=lambda e: (e[0], KIND_RANK[e[1]], -1 if e[2] is None else e[2]))
+            self.schedule.append(entries)
+        self.cursor = [0] * self.N
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        """Agent positions, shape (N, len(ts), 2)."""
+        return np.stack([m.position(ts) for m in self.motions])
+
+    def _p(self, i: int, j: int, t: float) -> float:
+        d = float(np.linalg.norm(self.motions[j].position(t) - self.w[i]))
+        return max(0.0, 1.0 - d / self.r[i, j])
+
+    def _sigma(self, i: int, t: float) -> float:
+        return float(self.arrivals[i].rate(t))
+
+    def _reconnect(self, i: int) -> None:
+        """A4: connect target i to the in-range agent with the largest p_ij (lowest index on ties)."""
+        candidates = np.flatnonzero(self.inside[i])
+        if candidates.size == 0:
+            self.connected[i] = -1
+            return
+        p = [self._p(i, j, self.time) for j in candidates]
+        self.connected[i] = int(candidates[int(np.argmax(p))])
+
+    def _exit_time(self, i: int, j: int) -> float:
+        leaving = self.exits[i, j]
+        k = np.searchsorted(leaving, self.time, side="right")
+        return float(leaving[k]) if k < leaving.size else self.T
+
+    # ------------------------------------------------------------------ lazy state
+    def values(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """X (M, n), Z (M, N, n), Y (M, n) at times ``ts`` >= now within the current mode."""
+        a = self.time
+        ts = np.asarray(ts, dtype=float)
+        X = np.repeat(self.X[:, None], ts.size, axis=1)
+        Z = np.repeat(self.Z[:, :, None], ts.size, axis=2)
+        Y = np.repeat(self.Y[:, None], ts.size, axis=1)
+        for i, arr in enumerate(self.arrivals):
+            smooth = arr.cumulative(a, ts)
+            X[i] += arr.packets(a, ts)
+            c = self.connected[i]
+            if c < 0:
+                X[i] += smooth
+            elif self.empty[i]:  # (4.6): mu~ p = sigma, everything arriving goes on board
+                Z[i, c] += smooth
+            else:
+                moved = self.mu[i, c] * self.motions[c].integral_p(self.w[i], self.r[i, c], a, ts)
+                X[i] += smooth - moved
+                Z[i, c] += moved
+        if self.delivers:
+            for j in np.flatnonzero(self.at_base):
+                rows = np.flatnonzero(self.z_positive[:, j])
+                if rows.size:
+                    delivered = self.beta[j] * self.motions[j].integral_p(self.wB, self.rB[j], a, ts)
+                    Z[rows, j] -= delivered
+                    Y[rows] += delivered
+        return X, Z, Y
+
+    def advance(self, t: float) -> None:
+        """Bring the state to time t (within the current mode), integrating the objective."""
+        if t <= self.time:
+            return
+        nodes, weights = quadrature.nodes(self.time, t, QUAD_PANEL)
+        ts = np.append(nodes, t)
+        X, Z, Y = self.values(ts)
+        f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], self.positions(nodes))
+        self.integrals += f @ weights
+        self.X, self.Z, self.Y = X[:, -1], Z[:, :, -1], Y[:, -1]
+        self.z_positive |= self.Z > 0.0
+        self.time = t
+
+    def arrived(self, t: float) -> float:
+        """Total data arrived over [0, t] (for the conservation law)."""
+        return sum(float(a.cumulative(0.0, np.array([t]))[0] + a.packets(0.0, np.array([t]))[0]) for a in self.arrivals)
+
+    # ------------------------------------------------------------------ events
+    def apply(self, event: Event) -> set[Hashable]:
+        """Bookkeeping for one event; returns the components whose predictions it changes."""
+        self.advance(event.time)
+        i, j, kind = event.target, event.agent, event.kind
+        if kind in ("delta0", "delta+", "base0", "base+"):
+            self.cursor[j] += 1
+        if kind == "delta0":
+            self.inside[i, j] = True
+            if self.connected[i] < 0:
+                self.connected[i] = j
+                self.empty[i] = self.X[i] == 0.0 and self._sigma(i, self.time) <= 0.0
+            return {("target", i)}
+        if kind == "delta+":
+            self.inside[i, j] = False
+            if self.connected[i] == j:
+                self._reconnect(i)
+                if self.connected[i] < 0 and self.empty[i] and self._sigma(i, self.time) <= 0.0:
+                    self.empty[i] = False  # nothing flows in: X stays at 0, no event
+            return {("target", i)}
+        if kind == "xi0":
+            c = self.connected[i]
+            self.Z[i, c] += self.X[i]  # the root's residual, so that nothing is lost
+            self.X[i] = 0.0
+            self.empty[i] = True
+            return {("target", i)}
+        if kind == "xi+":
+            self.empty[i] = False
+            return {("target", i)}
+        if kind == "base0":
+            self.at_base[j] = True
+            self.z_positive[:, j] = self.Z[:, j] > 0.0
+            return {("agent", j)}
+        if kind == "base+":
+            self.at_base[j] = False
+            return {("agent", j)}
+        if kind == "zeta0":
+            self.Y[i] += self.Z[i, j]
+            self.Z[i, j] = 0.0
+            self.z_positive[i, j] = False
+            return {("agent", j)}
+        raise ValueError(f"unknown event kind {kind!r}")
+
+    # ------------------------------------------------------------------ predictions
+    def predict_agent(self, j: int) -> tuple[float, Event | None] | None:
+        """Agent j's next event: its next range crossing, or ``zeta0`` while delivering."""
+        best: tuple[float, Event] | None = None
+        if self.cursor[j] < len(self.schedule[j]):
+            t, kind, i = self.schedule[j][self.cursor[j]]
+            best = (t, Event(t, kind, i, j, False))
+        if self.delivers and self.at_base[j]:
+            rows = np.flatnonzero(self.z_positive[:, j])
+            if rows.size:
+                i = int(rows[np.argmin(self.Z[rows, j])])
+                t_end = best[0] if best is not None else self.T
+                t = self._zeta0_time(i, j, t_end)
+                if t is not None and (best is None or t < best[0]):
+                    best = (t, Event(float(t), "zeta0", i, j, False))
+        return best
+
+    def _zeta0_time(self, i: int, j: int, t_end: float) -> float | None:
+        """Z_ij(t) = Z_ij - beta_j int p_Bj decreases monotonically (4.7): bracket and brentq."""
+        z0, a = self.Z[i, j], self.time
+        rate = self.beta[j]
+        motion = self.motions[j]
+
+        def Z(t: float) -> float:
+            return z0 - rate * float(motion.integral_p(self.wB, self.rB[j], a, np.array([t]))[0])
+
+        if z0 <= 0.0:
+            return a
+        if Z(t_end) > 0.0:
+            return None
+        return brentq(Z, a, t_end, xtol=1e-12 * max(1.0, self.T), rtol=4 * np.finfo(float).eps)
+
+    def predict_target(self, i: int) -> tuple[float, Event | None] | None:
+        """Target i's next event: ``xi0`` or ``xi+`` under its connection, or a packet."""
+        packet = self.arrivals[i].next_packet(self.time)
+        packet_wake = (packet, None) if packet < self.T else None
+        c = self.connected[i]
+        if self.empty[i] and c < 0:
+            return (self.time, Event(self.time, "xi+", i, None, False))
+        if c < 0:
+            return packet_wake
+        t_end = min(self._exit_time(i, c), packet, self.T)
+        if self.empty[i]:
+            t = self._xi_plus_time(i, c, t_end)
+            if t is not None:
+                return (t, Event(float(t), "xi+", i, int(c), False))
+        else:
+            t = self._xi0_time(i, c, t_end)
+            if t is not None:
+                return (t, Event(float(t), "xi0", i, int(c), False))
+        return packet_wake
+
+    def _xi0_time(self, i: int, c: int, t_end: float) -> float | None:
+        """First root of X_i(t) = X_i + int sigma - mu int p (4.5) on [now, t_end].
+
+        |X''| = |sigma' + (mu / r) d'| <= |sigma'|max + mu v / r bounds the curvature, so the
+        conservative-advancement root finder cannot step over the crossing.
+        """
+        a, x0 = self.time, self.X[i]
+        arr, motion = self.arrivals[i], self.motions[c]
+        mu, r, w = self.mu[i, c], self.r[i, c], self.w[i]
+
+        def X(t: float) -> float:
+            ts = np.array([t])
+            return x0 + float(arr.cumulative(a, ts)[0]) - mu * float(motion.integral_p(w, r, a, ts)[0])
+
+        def dX(t: float) -> float:
+            return self._sigma(i, t) - mu * self._p(i, c, t)
+
+        K = arr.slope_bound() + mu * motion.speed / r
+        start = a
+        if x0 <= 0.0:
+            # X = 0 and about to rise (after xi+ or an entry at X = 0): X(a + s) >= X'(a) s -
+            # K s^2 / 2 > 0 for s < 2 X'(a) / K; when X'(a) = 0 (xi+ at sigma = mu p) start one
+            # event-time tolerance later, below which two events are not told apart.
+            start = a + max(dX(a) / K, 1e-9 * self.T)
+            if start >= t_end:
+                return None
+            if X(start) <= 0.0:
+                return a
+        return first_root(X, dX, start, t_end, K, gtol=1e-13 * max(1.0, x0), xtol=1e-12 * max(1.0, self.T))
+
+    def _xi_plus_time(self, i: int, c: int, t_end: float) -> float | None:
+        """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5).
+
+        Constant sigma: the agent leaves the disk of radius r (1 - sigma / mu), a closed-form
+        crossing. Otherwise conservative advancement on g = mu p - sigma in windows where the
+        distance stays above half its value, so |g''| <= (mu / r)(2 v^2 / d + a_max).
+        """
+        arr, motion = self.arrivals[i], self.motions[c]
+        mu, r, w, a = self.mu[i, c], self.r[i, c], self.w[i], self.time
+        if arr.constant_rate is not None:
+            sigma = arr.constant_rate
+            if sigma <= 0.0:
+                return None
+            r_eff = r * (1.0 - sigma / mu)
+            if r_eff <= 0.0:
+                return a
+            spans = motion.intervals(w, r_eff, a, t_end)
+            if not spans or spans[0][0] > a + 1e-12 * max(1.0, self.T):
+                return a
+            end = spans[0][1]
+            return end if end < t_end else None
+
+        def g(t: float) -> float:
+            return mu * self._p(i, c, t) - self._sigma(i, t)
+
+        v, acc = motion.speed, motion.max_acceleration
+
+        def dg(t: float) -> float:
+            rel = motion.position(t) - w
+            d = float(np.linalg.norm(rel))
+            ddist = float(rel @ motion.velocity(t)) / d if d > 0.0 else -v
+            return -(mu / r) * ddist - arr.slope(t)
+
+        cuts = np.unique(np.concatenate(([a], motion.breakpoints(a, t_end), arr.breakpoints(a, t_end), [t_end])))
+        lipschitz = mu * v / r + arr.slope_bound()
+        gtol, xtol = 1e-13 * mu, 1e-12 * max(1.0, self.T)
+        for lo, hi in zip(cuts[:-1], cuts[1:]):
+            t = lo
+            while t < hi:
+                gt = g(t)
+                if gt <= gtol:
+                    return t if self._sigma(i, t) > 0.0 else None
+                d = float(np.linalg.norm(motion.position(t) - w))
+                window = min(hi, t + d / (2.0 * v)) if d > 0.0 else t
+                if window > t:
+                    K = (mu / r) * (2.0 * v * v / d + acc)
+                    root = first_root(g, dg, t, window, K, gtol, xtol)
+                    if root is not None:
+                        return root if self._sigma(i, root) > 0.0 else None
+                t = max(window, t + gt / lipschitz)
+        return None
+
+    # ------------------------------------------------------------------ time-driven step
+    def step(self, t: float, h: float) -> list[Event]:
+        """One explicit step of (4.5)-(4.9) from t to t + h (the reference engine).
+
+        Positions and p are taken at t; inflow over the step is exact; transfers are capped
+        by the queue they drain, so no queue goes negative. Events are detected as mode
+        changes between consecutive steps and stamped at t + h.
+        """
+        S = self.positions(np.array([t]))[:, 0, :]  # (N, 2)
+        d = np.linalg.norm(S[None, :, :] - self.w[:, None, :], axis=-1)  # (M, N)
+        p = np.maximum(0.0, 1.0 - d / self.r)
+        inside = d < self.r
+        tn = t + h
+        X, Z, Y = self.X.copy(), self.Z.copy(), self.Y.copy()
+        f = self.objective.integrand(X[:, None], Z[:, :, None], Y[:, None], S[:, None, :])[:, 0]
+        self.integrals += h * f
+        events: list[Event] = []
+        for j in range(self.N):
+            for i in np.flatnonzero(inside[:, j] != self.inside[:, j]):
+                events.append(Event(tn, "delta0" if inside[i, j] else "delta+", int(i), j))
+        self.inside = inside
+        for i, arr in enumerate(self.arrivals):
+            prev = self.connected[i]
+            if prev < 0 or not inside[i, prev]:
+                cand = np.flatnonzero(inside[i])
+                self.connected[i] = int(cand[np.argmax(p[i, cand])]) if cand.size else -1
+            c = self.connected[i]
+            inflow = float(arr.cumulative(t, np.array([tn]))[0] + arr.packets(t, np.array([tn]))[0])
+            moved = min(X[i] + inflow, h * self.mu[i, c] * p[i, c]) if c >= 0 else 0.0
+            X[i] += inflow - moved
+            if c >= 0:
+                Z[i, c] += moved
+            if self.X[i] > 0.0 and X[i] <= 0.0:
+                events.append(Event(tn, "xi0", i, c))
+            elif self.X[i] <= 0.0 and X[i] > 0.0:
+                events.append(Event(tn, "xi+", i, None if c < 0 else c))
+        if self.delivers:
+            dB = np.linalg.norm(S - self.wB, axis=-1)
+            at_base = dB < self.rB
+            pB = np.maximum(0.0, 1.0 - dB / self.rB)
+            for j in range(self.N):
+                if at_base[j] != self.at_base[j]:
+                    events.append(Event(tn, "base0" if at_base[j] else "base+", None, j))
+                if at_base[j]:
+                    for i in np.flatnonzero(Z[:, j] > 0.0):
+                        out = min(Z[i, j], h * self.beta[j] * pB[j])
+                        Z[i, j] -= out
+                        Y[i] += out
+                        if Z[i, j] <= 0.0:
+                            events.append(Event(tn, "zeta0", int(i), j))
+            self.at_base = at_base
+        self.X, self.Z, self.Y = X, Z, Y
+        self.time = tn
+        return sorted(events, key=rank)
+
+    def packet_wake(self, i: int, t: float) -> Event | None:
+        """A packet reaches target i at t: sync the state; X_i leaving 0 is an exogenous xi+."""
+        jump = float(self.arrivals[i].packets(self.time, np.array([t]))[0])
+        X, _, _ = self.values(np.array([t]))
+        if X[i, 0] - jump == 0.0 and jump > 0.0:
+            c = self.connected[i]
+            return Event(t, "xi+", i, None if c < 0 else int(c), True)
+        self.advance(t)
+        return None
+
+    def finish(self) -> None:
+        """Bring the event-driven state to the horizon T."""
+        self.advance(self.T)
+
+    def score(self) -> dict[str, float]:
+        return self.objective.score(self.integrals, self.Z)

@@ -1,0 +1,637 @@
+"""Mission files: read, validate and write :class:`~models.spec.MissionSpec` records.
+
+A mission is written by hand in TOML (a public contract, documented in
+``docs/mission-format.md``) or built in Python from the dataclasses of :mod:`models.spec`.
+Both routes go through one validator, which works on the plain-data form (the dict that TOML
+parses to): :func:`mission_from_dict` checks and converts it, and :func:`validate` turns a
+hand-built spec back into that form with :func:`mission_to_dict` and checks it the same way, so
+every rule is written once. A problem is reported as a :class:`MissionError` naming the
+offending value by the path a user sees in the file (``targets[2].collect_rate``), so bad input
+never needs a traceback to be understood.
+"""
+
+from __future__ import annotations
+
+import datetime
+import difflib
+import math
+import numbers
+import os
+import re
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.spec import (
+    FOURIER_MAX_RATIO_TERM,
+    AgentSpec,
+    ArrivalSpec,
+    BaseSpec,
+    EllipseSpec,
+    FourierSpec,
+    MissionSpec,
+    MotionSpec,
+    Point,
+    TargetSpec,
+    WaypointsSpec,
+)
+
+__all__ = [
+    "MissionError", "mission_from_dict", "load_mission", "mission_to_dict", "dump_toml",
+    "validate", "MISSION_KINDS", "ARRIVAL_KINDS", "MOTION_KINDS",
+    # the records, re-exported so a Python mission needs one import
+    "MissionSpec", "BaseSpec", "TargetSpec", "AgentSpec", "ArrivalSpec",
+    "WaypointsSpec", "EllipseSpec", "FourierSpec",
+]
+
+MISSION_KINDS = ("harvesting", "collection")
+
+_MISSION_KEYS = ("name", "kind", "horizon", "space", "q", "seed", "base", "targets", "agents",
+                 "extra")
+_BASE_KEYS = ("position", "range")
+_TARGET_KEYS = ("position", "range", "collect_rate", "initial", "weight", "arrival")
+_AGENT_KEYS = ("start", "speed", "deliver_rate", "motion")
+_ARRIVAL_KEYS = {
+    "constant": ("kind", "rate"),
+    "poisson": ("kind", "rate", "size"),
+    "piecewise-linear": ("kind", "mean", "period", "spread"),
+}
+_MOTION_KEYS = {
+    "waypoints": ("kind", "points", "loop"),
+    "ellipse": ("kind", "center", "axes", "orientation"),
+    "fourier": ("kind", "frequency", "a", "b", "phase_x", "phase_y"),
+}
+ARRIVAL_KINDS = tuple(_ARRIVAL_KEYS)
+MOTION_KINDS = tuple(_MOTION_KEYS)
+
+_CURVE_TOLERANCE = 1e-9
+"""Curves are checked numerically: tolerance relative to the larger side of the space."""
+_FOURIER_SAMPLES = 4096
+"""Points of one period at which a Fourier curve is checked to stay inside the space."""
+_RATIO_TOLERANCE = 1e-9
+"""Relative tolerance of f_x / f_y = p / q."""
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")
+_TOML_LOCATION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\Z")
+
+
+class MissionError(ValueError):
+    """An invalid mission. ``field`` is the dotted path of the offending value as written in the
+    file (``targets[2].collect_rate``, indices from 0; for unreadable files, the file and
+    ``line:column``); ``str()`` is the single line ``"<field>: <problem>"``."""
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = " ".join(field.split())
+        self.problem = " ".join(problem.split())
+        super().__init__(f"{self.field}: {self.problem}")
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading plain data
+
+
+@dataclass(frozen=True)
+class _Space:
+    """The closed mission rectangle [xmin, xmax] x [ymin, ymax]."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+    @property
+    def scale(self) -> float:
+        return max(self.xmax - self.xmin, self.ymax - self.ymin)
+
+    def contains(self, x: float, y: float, tolerance: float = 0.0) -> bool:
+        return (self.xmin - tolerance <= x <= self.xmax + tolerance
+                and self.ymin - tolerance <= y <= self.ymax + tolerance)
+
+    def __str__(self) -> str:
+        return f"[{self.xmin!r}, {self.xmax!r}] x [{self.ymin!r}, {self.ymax!r}]"
+
+
+def _show(value: object) -> str:
+    """A short one-line rendering of a user value for messages."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _key_path(where: str, key: object) -> str:
+    name = key if isinstance(key, str) and _BARE_KEY.match(key) else _toml_string(str(key))
+    return f"{where}.{name}" if where else name
+
+
+def _table(value: object, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise MissionError(where, f"must be a table, got {_show(value)}")
+    return value
+
+
+def _fields(value: object, where: str, allowed: Sequence[str], context: str = "") -> dict[str, Any]:
+    """A record's table with unknown keys rejected (typos are the commonest mistake) and, for
+    missions written in Python, keys set to None treated as omitted."""
+    table = {key: item for key, item in _table(value, where).items() if item is not None}
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise MissionError(_key_path(where, key),
+                               f"unknown key{hint} (allowed{context}: {', '.join(allowed)})")
+    return table
+
+
+def _required(table: Mapping[str, Any], key: str, where: str) -> Any:
+    if key not in table:
+        raise MissionError(_key_path(where, key), "is required but missing")
+    return table[key]
+
+
+def _choice(value: object, where: str, allowed: Sequence[str], what: str) -> str:
+    if not isinstance(value, str):
+        raise MissionError(where, f"must be a string, got {_show(value)}")
+    if value not in allowed:
+        close = difflib.get_close_matches(value, allowed, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise MissionError(where, f"unknown {what} {value!r}{hint}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def _array(value: object, where: str) -> list[Any]:
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        raise MissionError(where, f"must be an array, got {_show(value)}")
+    return list(value)
+
+
+def _number(value: object, where: str) -> float:
+    """A finite real (ints accepted), stored as float."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise MissionError(where, f"must be a number, got {_show(value)}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise MissionError(where, f"must be a finite number, got {x!r}")
+    return x
+
+
+def _positive(value: object, where: str) -> float:
+    x = _number(value, where)
+    if not x > 0:
+        raise MissionError(where, f"must be positive, got {x!r}")
+    return x
+
+
+def _nonnegative(value: object, where: str) -> float:
+    x = _number(value, where)
+    if x < 0:
+        raise MissionError(where, f"must be >= 0, got {x!r}")
+    return x
+
+
+def _numbers(value: object, where: str) -> tuple[float, ...]:
+    return tuple(_number(item, f"{where}[{k}]") for k, item in enumerate(_array(value, where)))
+
+
+def _pair(value: object, where: str) -> Point:
+    items = _array(value, where)
+    if len(items) != 2:
+        raise MissionError(where, f"must be a pair [x, y], got {len(items)} values")
+    return (_number(items[0], f"{where}[0]"), _number(items[1], f"{where}[1]"))
+
+
+def _positive_pair(value: object, where: str) -> Point:
+    x, y = _pair(value, where)
+    _positive(x, f"{where}[0]")
+    _positive(y, f"{where}[1]")
+    return (x, y)
+
+
+def _inside(value: object, where: str, space: _Space) -> Point:
+    point = _pair(value, where)
+    if not space.contains(*point):
+        raise MissionError(where, f"{_fmt(point)} is outside the space {space}")
+    return point
+
+
+def _per_agent(value: object, where: str, n_agents: int) -> float | tuple[float, ...]:
+    """A positive scalar shared by all agents, or one positive value per agent (r_ij, mu_ij)."""
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        return _positive(value, where)
+    items = _array(value, where)
+    if len(items) != n_agents:
+        raise MissionError(where, f"needs one value per agent ({n_agents}), got {len(items)}")
+    return tuple(_positive(item, f"{where}[{j}]") for j, item in enumerate(items))
+
+
+def _fmt(point: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{float(c):.10g}" for c in point) + "]"
+
+
+def _tables(value: object, where: str) -> list[Any]:
+    items = _array(value, where)
+    if not items:
+        raise MissionError(where, "needs at least one entry")
+    return items
+
+
+def _space(value: object) -> _Space:
+    items = _array(value, "space")
+    if len(items) != 2:
+        raise MissionError("space",
+                           f"must be [[xmin, xmax], [ymin, ymax]], got {len(items)} values")
+    (xmin, xmax), (ymin, ymax) = _pair(items[0], "space[0]"), _pair(items[1], "space[1]")
+    for k, (low, high) in enumerate(((xmin, xmax), (ymin, ymax))):
+        if not low < high:
+            raise MissionError(f"space[{k}]", f"needs min < max, got [{low!r}, {high!r}]")
+    return _Space(xmin, xmax, ymin, ymax)
+
+
+def _seed(value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise MissionError("seed", f"must be an integer, got {_show(value)}")
+    if value < 0:
+        raise MissionError("seed", f"must be >= 0, got {value}")
+    return int(value)
+
+
+def _base(value: object, space: _Space, n_agents: int) -> BaseSpec:
+    table = _fields(value, "base", _BASE_KEYS)
+    return BaseSpec(position=_inside(_required(table, "position", "base"), "base.position", space),
+                    range=_per_agent(_required(table, "range", "base"), "base.range", n_agents))
+
+
+def _arrival(value: object, where: str) -> ArrivalSpec:
+    kind = _choice(_required(_table(value, where), "kind", where), f"{where}.kind", ARRIVAL_KINDS,
+                   "arrival kind")
+    table = _fields(value, where, _ARRIVAL_KEYS[kind], f" for kind {kind!r}")
+    if kind != "piecewise-linear":
+        rate = _nonnegative(_required(table, "rate", where), f"{where}.rate")
+        if kind == "constant":
+            return ArrivalSpec(kind, rate=rate)
+        return ArrivalSpec(kind, rate=rate, size=_positive(table.get("size", 1.0), f"{where}.size"))
+    mean = _nonnegative(_required(table, "mean", where), f"{where}.mean")
+    spread = None
+    if "spread" in table:
+        spread = _nonnegative(table["spread"], f"{where}.spread")
+        if spread > mean:
+            raise MissionError(f"{where}.spread",
+                               f"must be <= mean ({mean!r}) so the rate stays >= 0, got {spread!r}")
+    period = _positive(table.get("period", 1.0), f"{where}.period")
+    return ArrivalSpec(kind, mean=mean, period=period, spread=spread)
+
+
+def _target(value: object, where: str, space: _Space, n_agents: int) -> TargetSpec:
+    table = _fields(value, where, _TARGET_KEYS)
+    return TargetSpec(
+        position=_inside(_required(table, "position", where), f"{where}.position", space),
+        range=_per_agent(_required(table, "range", where), f"{where}.range", n_agents),
+        collect_rate=_per_agent(_required(table, "collect_rate", where), f"{where}.collect_rate",
+                                n_agents),
+        arrival=_arrival(_required(table, "arrival", where), f"{where}.arrival"),
+        initial=_nonnegative(table.get("initial", 0.0), f"{where}.initial"),
+        weight=_positive(table.get("weight", 1.0), f"{where}.weight"),
+    )
+
+
+def _check_a5(targets: Sequence[TargetSpec], base: BaseSpec, n_agents: int) -> None:
+    """Assumption A5 (Section 4.1.1): ||w_i - w_B|| > r_ij + r_Bj, so no agent is ever in range
+    of a target and of the base at once (p_ij p_Bj = 0 in (4.7))."""
+    for i, target in enumerate(targets):
+        distance = math.dist(target.position, base.position)
+        for j in range(n_agents):
+            reach = target.range_for(j) + base.range_for(j)
+            if not distance > reach:
+                raise MissionError(
+                    f"targets[{i}].range",
+                    f"assumption A5 violated for agent {j}: distance to the base {distance:.10g} "
+                    f"must exceed r_ij + r_Bj = {reach:.10g} (an agent may not be in range of a "
+                    f"target and of the base at once)")
+
+
+def _motion(value: object, where: str, space: _Space) -> MotionSpec:
+    kind = _choice(_required(_table(value, where), "kind", where), f"{where}.kind", MOTION_KINDS,
+                   "motion kind")
+    table = _fields(value, where, _MOTION_KEYS[kind], f" for kind {kind!r}")
+    if kind == "waypoints":
+        points = _array(_required(table, "points", where), f"{where}.points")
+        if not points:
+            raise MissionError(f"{where}.points", "needs at least one point")
+        loop = table.get("loop", False)
+        if not isinstance(loop, bool):
+            raise MissionError(f"{where}.loop", f"must be true or false, got {_show(loop)}")
+        return WaypointsSpec(
+            points=tuple(_inside(p, f"{where}.points[{k}]", space) for k, p in enumerate(points)),
+            loop=loop)
+    if kind == "ellipse":
+        return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"),
+                           axes=_positive_pair(_required(table, "axes", where), f"{where}.axes"),
+                           orientation=_number(table.get("orientation", 0.0),
+                                               f"{where}.orientation"))
+    frequency = _positive_pair(_required(table, "frequency", where), f"{where}.frequency")
+    _check_closes(frequency, f"{where}.frequency")
+    series = {key: _numbers(_required(table, key, where), f"{where}.{key}")
+              for key in ("a", "b", "phase_x", "phase_y")}
+    for amplitudes, phases in (("a", "phase_x"), ("b", "phase_y")):
+        if not series[amplitudes]:
+            raise MissionError(f"{where}.{amplitudes}", "needs at least one amplitude")
+        if len(series[phases]) != len(series[amplitudes]):
+            raise MissionError(f"{where}.{phases}",
+                               f"needs one phase per amplitude in {amplitudes} "
+                               f"({len(series[amplitudes])}), got {len(series[phases])}")
+    return FourierSpec(frequency=frequency, **series)
+
+
+def _check_closes(frequency: Point, where: str) -> None:
+    """f_x / f_y must be p / q with small integers, else (4.74) is not a closed curve."""
+    ratio = frequency[0] / frequency[1]
+    nearest = Fraction(ratio).limit_denominator(FOURIER_MAX_RATIO_TERM)
+    if (nearest.numerator > FOURIER_MAX_RATIO_TERM
+            or abs(float(nearest) - ratio) > _RATIO_TOLERANCE * ratio):
+        raise MissionError(where, f"f_x / f_y = {ratio!r} is not a ratio p / q of integers "
+                                  f"p, q <= {FOURIER_MAX_RATIO_TERM}, so the curve does not close")
+
+
+def _check_curve_inside(motion: EllipseSpec | FourierSpec, anchor: Point, where: str,
+                        space: _Space) -> None:
+    """A closed curve must stay in the space: the ellipse by its exact extents, the Fourier
+    curve at _FOURIER_SAMPLES points of one period."""
+    tolerance = _CURVE_TOLERANCE * space.scale
+    if isinstance(motion, EllipseSpec):
+        (A, B), (a, b), phi = motion.center, motion.axes, motion.orientation
+        half_x = math.hypot(a * math.cos(phi), b * math.sin(phi))
+        half_y = math.hypot(a * math.sin(phi), b * math.cos(phi))
+        if not (space.contains(A - half_x, B - half_y, tolerance)
+                and space.contains(A + half_x, B + half_y, tolerance)):
+            raise MissionError(where, f"leaves the space {space}: the ellipse spans "
+                                      f"x in {_fmt((A - half_x, A + half_x))}, "
+                                      f"y in {_fmt((B - half_y, B + half_y))}")
+        return
+    rho = np.arange(_FOURIER_SAMPLES) * (motion.period / _FOURIER_SAMPLES)
+    x, y = motion.point(rho, anchor)
+    outside = ((x < space.xmin - tolerance) | (x > space.xmax + tolerance)
+               | (y < space.ymin - tolerance) | (y > space.ymax + tolerance))
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise MissionError(where, f"leaves the space {space}: reaches {_fmt((x[k], y[k]))} "
+                                  f"at rho = {rho[k]:.10g}")
+
+
+def _agent(value: object, where: str, kind: str, space: _Space,
+           base: BaseSpec | None) -> AgentSpec:
+    table = _fields(value, where, _AGENT_KEYS)
+    start = _inside(table["start"], f"{where}.start", space) if "start" in table else None
+    speed = _positive(table.get("speed", 1.0), f"{where}.speed")
+    if kind == "harvesting":
+        deliver_rate = _positive(_required(table, "deliver_rate", where), f"{where}.deliver_rate")
+    else:
+        deliver_rate = _nonnegative(table.get("deliver_rate", 0.0), f"{where}.deliver_rate")
+    motion = _motion(_required(table, "motion", where), f"{where}.motion", space)
+    if isinstance(motion, WaypointsSpec):
+        # A start away from points[0] is allowed: the agent first flies start -> points[0].
+        return AgentSpec(start if start is not None else motion.points[0], speed, motion,
+                         deliver_rate)
+    if isinstance(motion, FourierSpec):
+        # (4.75) anchors the curve's rho = 0 point: at the base, or at the start (collection).
+        anchor = base.position if kind == "harvesting" and base is not None else start
+        if anchor is None:
+            raise MissionError(f"{where}.start", "is required for a fourier motion in a "
+                                                 "collection mission: it anchors the curve (4.75)")
+        origin, origin_name = anchor, "the base, where (4.75) anchors the curve"
+    else:
+        x0, y0 = motion.point(0.0)
+        origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
+    _check_curve_inside(motion, origin, f"{where}.motion", space)
+    if start is None:
+        start = origin
+    elif math.dist(start, origin) > _CURVE_TOLERANCE * space.scale:
+        raise MissionError(f"{where}.start", f"{_fmt(start)} is not the curve's point at rho = 0, "
+                                             f"{_fmt(origin)} ({origin_name})")
+    return AgentSpec(start, speed, motion, deliver_rate)
+
+
+def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec:
+    """Check plain mission data (parsed TOML, or the same structure written in Python) and
+    convert it to a :class:`MissionSpec`: ints become floats, arrays become tuples, defaults
+    are filled in, curve starts are derived. Raises :class:`MissionError` at the first problem.
+    The format is specified in ``docs/mission-format.md``."""
+    table = _fields(_table(data, "mission"), "", _MISSION_KEYS)
+    kind = _choice(_required(table, "kind", ""), "kind", MISSION_KINDS, "mission kind")
+    name = table.get("name", "")
+    if not isinstance(name, str):
+        raise MissionError("name", f"must be a string, got {_show(name)}")
+    horizon = _positive(_required(table, "horizon", ""), "horizon")
+    space = _space(_required(table, "space", ""))
+    q = _number(table.get("q", 0.5), "q")
+    if not 0.0 <= q <= 1.0:
+        raise MissionError("q", f"must be in [0, 1], got {q!r}")
+    seed = _seed(table["seed"]) if "seed" in table else None
+    agent_tables = _tables(_required(table, "agents", ""), "agents")
+    n_agents = len(agent_tables)
+    base = _base(table["base"], space, n_agents) if "base" in table else None
+    if base is None and kind == "harvesting":
+        raise MissionError("base", "is required for a harvesting mission (agents deliver to it)")
+    targets = tuple(_target(item, f"targets[{i}]", space, n_agents)
+                    for i, item in enumerate(_tables(_required(table, "targets", ""), "targets")))
+    if kind == "harvesting" and base is not None:
+        _check_a5(targets, base, n_agents)
+    agents = tuple(_agent(item, f"agents[{j}]", kind, space, base)
+                   for j, item in enumerate(agent_tables))
+    extra = dict(_table(table.get("extra", {}), "extra"))
+    return MissionSpec(kind=kind, horizon=horizon,
+                       space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
+                       targets=targets, agents=agents, base=base, q=q, name=name, seed=seed,
+                       extra=extra)
+
+
+def load_mission(path: str | os.PathLike[str]) -> MissionSpec:
+    """Read and validate a TOML mission file. ``name`` defaults to the file's stem. Unreadable
+    files and TOML syntax errors raise :class:`MissionError` too (field: the file, with
+    ``:line:column`` when the TOML decoder gives one)."""
+    file = Path(path)
+    try:
+        text = file.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise MissionError(str(file), "no such file") from None
+    except OSError as exc:
+        raise MissionError(str(file), f"cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise MissionError(str(file),
+                           f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        location = _TOML_LOCATION.search(message)
+        if location is None:
+            raise MissionError(str(file), f"invalid TOML: {message}") from None
+        raise MissionError(f"{file}:{location[1]}:{location[2]}",
+                           f"invalid TOML: {message[:location.start()]}") from None
+    data.setdefault("name", file.stem)
+    return mission_from_dict(data)
+
+
+def validate(spec: MissionSpec) -> MissionSpec:
+    """Run the file checks on a spec built in Python; return it normalized (ints as floats,
+    sequences as tuples, curve starts filled in). Raises :class:`MissionError`."""
+    return mission_from_dict(mission_to_dict(spec))
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing plain data and TOML
+
+
+def _plain(value: Any) -> Any:
+    """Tuples and arrays to lists, recursively: the shapes TOML parses to."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    return value
+
+
+def _record(value: object, cls: type, where: str) -> Any:
+    if not isinstance(value, cls):
+        raise MissionError(where, f"must be a {cls.__name__}, got {type(value).__name__}")
+    return value
+
+
+def _records(values: object, convert: Callable[[object, str], dict[str, Any]],
+             where: str) -> object:
+    """A sequence of records as a list of tables; anything else is left for the parser to
+    reject with its own message."""
+    if not isinstance(values, (list, tuple)):
+        return values
+    return [convert(value, f"{where}[{k}]") for k, value in enumerate(values)]
+
+
+def _arrival_to_dict(arrival: object, where: str) -> dict[str, Any]:
+    """The keys its kind uses, plus any other field that differs from its default (the parser
+    then names it, instead of it being dropped silently)."""
+    arrival = _record(arrival, ArrivalSpec, where)
+    used = _ARRIVAL_KEYS.get(arrival.kind, ("kind",))
+    out: dict[str, Any] = {}
+    for f in fields(ArrivalSpec):
+        value = getattr(arrival, f.name)
+        if value is not None and (f.name in used or value != f.default):
+            out[f.name] = value
+    return out
+
+
+def _motion_to_dict(motion: object, where: str) -> dict[str, Any]:
+    if isinstance(motion, WaypointsSpec):
+        return {"kind": motion.kind, "points": _plain(motion.points), "loop": motion.loop}
+    if isinstance(motion, EllipseSpec):
+        return {"kind": motion.kind, "center": _plain(motion.center), "axes": _plain(motion.axes),
+                "orientation": motion.orientation}
+    if isinstance(motion, FourierSpec):
+        return {"kind": motion.kind, "frequency": _plain(motion.frequency), "a": _plain(motion.a),
+                "b": _plain(motion.b), "phase_x": _plain(motion.phase_x),
+                "phase_y": _plain(motion.phase_y)}
+    raise MissionError(where, f"must be a WaypointsSpec, EllipseSpec or FourierSpec, "
+                              f"got {type(motion).__name__}")
+
+
+def _target_to_dict(target: object, where: str) -> dict[str, Any]:
+    target = _record(target, TargetSpec, where)
+    return {"position": _plain(target.position), "range": _plain(target.range),
+            "collect_rate": _plain(target.collect_rate), "initial": target.initial,
+            "weight": target.weight,
+            "arrival": _arrival_to_dict(target.arrival, f"{where}.arrival")}
+
+
+def _agent_to_dict(agent: object, where: str) -> dict[str, Any]:
+    agent = _record(agent, AgentSpec, where)
+    return {"start": _plain(agent.start), "speed": agent.speed, "deliver_rate": agent.deliver_rate,
+            "motion": _motion_to_dict(agent.motion, f"{where}.motion")}
+
+
+def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
+    """The plain-data form of ``spec`` (lists, floats, tables), the inverse of
+    :func:`mission_from_dict`. Every field is written explicitly, except ``name`` when empty and
+    fields that are None. Raises :class:`MissionError` if a record has the wrong type."""
+    spec = _record(spec, MissionSpec, "mission")
+    out: dict[str, Any] = {}
+    if spec.name != "":
+        out["name"] = spec.name
+    out.update(kind=spec.kind, horizon=spec.horizon, space=_plain(spec.space), q=spec.q)
+    if spec.seed is not None:
+        out["seed"] = spec.seed
+    if spec.base is not None:
+        base = _record(spec.base, BaseSpec, "base")
+        out["base"] = {"position": _plain(base.position), "range": _plain(base.range)}
+    out["targets"] = _records(spec.targets, _target_to_dict, "targets")
+    out["agents"] = _records(spec.agents, _agent_to_dict, "agents")
+    if spec.extra:
+        out["extra"] = spec.extra
+    return out
+
+
+_STRING_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+                   "\r": "\\r"}
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for char in text:
+        if char in _STRING_ESCAPES:
+            out.append(_STRING_ESCAPES[char])
+        elif ord(char) < 0x20 or ord(char) == 0x7F:
+            out.append(f"\\u{ord(char):04x}")
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else _toml_string(key)
+
+
+def _toml_value(value: Any) -> str:
+    """One TOML value on one line; floats by ``repr`` (exact round trip; nan/inf are spelled the
+    same in TOML), tables inline."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, Mapping):
+        body = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + body + " }" if body else "{}"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(item) for item in _plain(value)) + "]"
+    if isinstance(value, (datetime.date, datetime.time)):
+        return value.isoformat()
+    raise TypeError(f"cannot write a {type(value).__name__} as TOML: {_show(value)}")
+
+
+def _is_table_array(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, Mapping) for v in value)
+
+
+def dump_toml(spec: MissionSpec) -> str:
+    """The mission as a TOML document that :func:`load_mission` reads back to an equal spec:
+    top-level values, then ``[base]``, ``[[targets]]``, ``[[agents]]`` and ``[extra]``, with
+    ``arrival`` and ``motion`` as inline tables. The spec is written as is, not validated."""
+    document = mission_to_dict(spec)
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in document.items()
+             if not isinstance(v, Mapping) and not _is_table_array(v)]
+    for key, value in document.items():
+        if isinstance(value, Mapping):
+            sections = [(f"[{_toml_key(key)}]", value)]
+        elif _is_table_array(value):
+            sections = [(f"[[{_toml_key(key)}]]", item) for item in value]
+        else:
+            continue
+        for header, table in sections:
+            lines += ["", header] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,381 @@
+"""Agent motion sources: waypoint legs and closed parametric curves (DESIGN section 3).
+
+Every motion answers the questions the event-driven engine asks, exactly:
+
+* ``position(t)``: s_j(t), vectorized;
+* ``intervals(w, r, t0, t1)``: the maximal time intervals in [t0, t1] during which the agent is
+  strictly inside the disk (w, r), found in closed form (legs: a quadratic per leg; curves: all
+  real roots of the trigonometric polynomial |x(rho) - w|^2 - r^2, then arc length to time),
+  so a crossing is never skipped;
+* ``distance_integral(w, a, ts)``: the integrals of d(t) = |s(t) - w| from a to each t, which
+  give the collection integrals of p(w, v) = 1 - d / r in (4.5), (4.7);
+* ``breakpoints`` and ``max_acceleration``: where d'(t) may jump and a bound on |s''|, for the
+  conservative-advancement root finder.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from fractions import Fraction
+from functools import cached_property
+
+import numpy as np
+
+from des import quadrature
+from des.roots import trig_coefficients, trig_roots
+from models.spec import AgentSpec, EllipseSpec, FourierSpec, MissionSpec, WaypointsSpec
+
+Interval = tuple[float, float]
+
+
+def _merge(starts: np.ndarray, ends: np.ndarray, eps: float) -> list[Interval]:
+    """Union of intervals, joining those that touch (within eps)."""
+    keep = ends > starts
+    starts, ends = starts[keep], ends[keep]
+    if starts.size == 0:
+        return []
+    order = np.argsort(starts, kind="stable")
+    out: list[list[float]] = [[float(starts[order[0]]), float(ends[order[0]])]]
+    for k in order[1:]:
+        s, e = float(starts[k]), float(ends[k])
+        if s <= out[-1][1] + eps:
+            out[-1][1] = max(out[-1][1], e)
+        else:
+            out.append([s, e])
+    return [(s, e) for s, e in out]
+
+
+class Motion(ABC):
+    """An agent's position over time from exactly one motion source."""
+
+    speed: float
+
+    @abstractmethod
+    def position(self, t: np.ndarray | float) -> np.ndarray:
+        """s(t) with shape ``np.shape(t) + (2,)``."""
+
+    @abstractmethod
+    def velocity(self, t: np.ndarray | float) -> np.ndarray:
+        """s'(t) (right derivative at a waypoint)."""
+
+    @abstractmethod
+    def intervals(self, w: np.ndarray, r: float, t0: float, t1: float) -> list[Interval]:
+        """Maximal intervals within [t0, t1] with |s(t) - w| < r, sorted."""
+
+    @abstractmethod
+    def distance_integral(self, w: np.ndarray, a: float, ts: np.ndarray) -> np.ndarray:
+        """The integrals of |s(u) - w| du from a to each of ``ts``."""
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """Times in (t0, t1) where the velocity jumps (none for smooth curves)."""
+        return np.empty(0)
+
+    max_acceleration: float = 0.0
+
+    def integral_p(self, w: np.ndarray, r: float, a: float, ts: np.ndarray) -> np.ndarray:
+        """The integrals of 1 - |s(u) - w| / r from a to each t: p of (4.3)-(4.4) while inside."""
+        ts = np.asarray(ts, dtype=float)
+        return (ts - a) - self.distance_integral(w, a, ts) / r
+
+
+class WaypointMotion(Motion):
+    """Straight legs at constant speed through waypoints, optionally looping; without a loop
+    the agent stays at the last point. Pieces cover [0, inf)."""
+
+    def __init__(self, start: np.ndarray, points: np.ndarray, loop: bool, speed: float, horizon: float) -> None:
+        self.speed = float(speed)
+        path = [np.asarray(start, float)] + [np.asarray(p, float) for p in points]
+        legs: list[tuple[np.ndarray, np.ndarray]] = list(zip(path[:-1], path[1:]))
+        cycle = list(zip(path[1:], path[2:] + path[1:2])) if loop else []
+        cycle_len = sum(float(np.linalg.norm(b - a)) for a, b in cycle)
+        t0s, p0s, us = [], [], []
+        t = 0.0
+
+        def add(a: np.ndarray, b: np.ndarray) -> None:
+            nonlocal t
+            length = float(np.linalg.norm(b - a))
+            if length == 0.0:
+                return
+            t0s.append(t)
+            p0s.append(a)
+            us.append((b - a) / length * self.speed)
+            t += length / self.speed
+
+        if loop:
+            add(path[0], path[1])
+            while cycle_len > 0.0 and t <= horizon:
+                for a, b in cycle:
+                    add(a, b)
+            last = path[1]
+        else:
+            for a, b in legs:
+                add(a, b)
+            last = path[-1]
+        t0s.append(t)  # hold: at the last point (or at the loop's end) forever
+        p0s.append(last)
+        us.append(np.zeros(2))
+        self.T0 = np.array(t0s)
+        self.T1 = np.append(self.T0[1:], np.inf)
+        self.P0 = np.array(p0s)
+        self.U = np.array(us)
+
+    def _piece(self, t: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self.T0, t, side="right") - 1, 0, self.T0.size - 1)
+
+    def position(self, t):
+        t = np.asarray(t, dtype=float)
+        k = self._piece(t)
+        return self.P0[k] + self.U[k] * (t - self.T0[k])[..., None]
+
+    def velocity(self, t):
+        return self.U[self._piece(np.asarray(t, dtype=float))]
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        return self.T0[(self.T0 > t0) & (self.T0 < t1)]
+
+    def intervals(self, w, r, t0, t1):
+        sel = (self.T1 > t0) & (self.T0 < t1)
+        T0, T1, P0, U = self.T0[sel], self.T1[sel], self.P0[sel], self.U[sel]
+        d = P0 - w
+        A = np.einsum("ij,ij->i", U, U)
+        B = np.einsum("ij,ij->i", d, U)
+        C = np.einsum("ij,ij->i", d, d) - r * r
+        moving = A > 0.0
+        disc = B * B - A * C
+        sq = np.sqrt(np.where(moving & (disc > 0.0), disc, 0.0))
+        Asafe = np.where(moving, A, 1.0)
+        lo = np.where(moving, T0 + (-B - sq) / Asafe, np.where(C < 0.0, T0, np.inf))
+        hi = np.where(moving, T0 + (-B + sq) / Asafe, np.where(C < 0.0, T1, -np.inf))
+        lo = np.where(moving & (disc <= 0.0), np.inf, lo)
+        lo = np.maximum(np.maximum(lo, T0), t0)
+        hi = np.minimum(np.minimum(hi, T1), t1)
+        return _merge(lo, hi, 1e-12 * max(1.0, abs(t1) if np.isfinite(t1) else 1.0))
+
+    def distance_integral(self, w, a, ts):
+        ts = np.asarray(ts, dtype=float)
+        ka = int(self._piece(np.float64(a)))
+        kb = int(self._piece(np.float64(ts.max()))) if ts.size else ka
+        sl = slice(ka, kb + 1)
+        T0, P0, U = self.T0[sl], self.P0[sl], self.U[sl]
+        d = P0 - w
+        A = np.einsum("ij,ij->i", U, U)
+        B = np.einsum("ij,ij->i", d, U)
+        Asafe = np.where(A > 0.0, A, 1.0)
+        shift = B / Asafe
+        perp = d - shift[:, None] * U
+        h2 = np.einsum("ij,ij->i", perp, perp)
+        sA = np.sqrt(A)
+        h = np.sqrt(h2)
+        dist0 = np.sqrt(np.einsum("ij,ij->i", d, d))
+
+        def F(k: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            """Antiderivative of |d_k + U_k tau| in tau (closed form of int sqrt(A x^2 + h^2))."""
+            x = tau + shift[k]
+            Ak, hk, h2k, sAk = A[k], h[k], h2[k], sA[k]
+            S = np.sqrt(Ak * x * x + h2k)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                log_term = np.where(hk > 0.0, h2k / (2.0 * np.where(sAk > 0, sAk, 1.0)) * np.arcsinh(sAk * x / np.where(hk > 0, hk, 1.0)), 0.0)
+            moving = 0.5 * x * S + log_term
+            return np.where(Ak > 0.0, moving, dist0[k] * tau)
+
+        idx = np.arange(T0.size)
+        start = np.maximum(T0, a)
+        end = np.append(T0[1:], np.inf)
+        full = F(idx[:-1], end[:-1] - T0[:-1]) - F(idx[:-1], start[:-1] - T0[:-1])
+        prefix = np.concatenate(([0.0], np.cumsum(full)))
+        k = np.clip(np.searchsorted(T0, ts, side="right") - 1, 0, T0.size - 1)
+        return prefix[k] + F(k, ts - T0[k]) - F(k, start[k] - T0[k])
+
+
+class CurveShape(ABC):
+    """A closed curve x(rho) with period ``period`` in rho, a trigonometric polynomial of degree
+    ``degree`` in u = 2 pi rho / period (so |x - w|^2 has degree 2 * degree)."""
+
+    period: float
+    degree: int
+
+    @abstractmethod
+    def point(self, rho: np.ndarray) -> np.ndarray: ...
+
+    @abstractmethod
+    def tangent(self, rho: np.ndarray) -> np.ndarray:
+        """dx/drho."""
+
+    @abstractmethod
+    def curvature_vector(self, rho: np.ndarray) -> np.ndarray:
+        """d^2x/drho^2."""
+
+
+class Ellipse(CurveShape):
+    """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
+    + b sin(rho) cos(phi); rho is the eccentric anomaly."""
+
+    degree = 1
+    period = 2.0 * np.pi
+
+    def __init__(self, center, axes, orientation) -> None:
+        self.center = np.asarray(center, float)
+        self.a, self.b = float(axes[0]), float(axes[1])
+        c, s = np.cos(orientation), np.sin(orientation)
+        self.R = np.array([[c, -s], [s, c]])
+
+    def point(self, rho):
+        rho = np.asarray(rho, float)
+        local = np.stack((self.a * np.cos(rho), self.b * np.sin(rho)), axis=-1)
+        return self.center + local @ self.R.T
+
+    def tangent(self, rho):
+        rho = np.asarray(rho, float)
+        return np.stack((-self.a * np.sin(rho), self.b * np.cos(rho)), axis=-1) @ self.R.T
+
+    def curvature_vector(self, rho):
+        return self.center - self.point(rho)
+
+
+class FourierCurve(CurveShape):
+    """(4.74): x = a0 + sum_n a_n sin(2 pi n f_x rho + phase_x_n), same for y with b_n, f_y,
+    with a0, b0 from the anchor constraint (4.75) so that x(0) is the anchor (the base)."""
+
+    def __init__(self, frequency, a, b, phase_x, phase_y, anchor) -> None:
+        self.fx, self.fy = float(frequency[0]), float(frequency[1])
+        ratio = Fraction(self.fx / self.fy).limit_denominator(12)
+        self.p, self.q = ratio.numerator, ratio.denominator
+        self.a, self.b = np.asarray(a, float), np.asarray(b, float)
+        self.phx, self.phy = np.asarray(phase_x, float), np.asarray(phase_y, float)
+        self.nx = np.arange(1, self.a.size + 1)
+        self.ny = np.arange(1, self.b.size + 1)
+        self.a0 = anchor[0] - float(self.a @ np.sin(self.phx))  # (4.75)
+        self.b0 = anchor[1] - float(self.b @ np.sin(self.phy))
+        self.period = self.p / self.fx  # common period of both coordinates in rho
+        self.degree = int(max(self.a.size * self.p, self.b.size * self.q))
+
+    def _args(self, rho):
+        rho = np.asarray(rho, float)[..., None]
+        return 2 * np.pi * self.nx * self.fx * rho + self.phx, 2 * np.pi * self.ny * self.fy * rho + self.phy
+
+    def point(self, rho):
+        ax, ay = self._args(rho)
+        return np.stack((self.a0 + np.sin(ax) @ self.a, self.b0 + np.sin(ay) @ self.b), axis=-1)
+
+    def tangent(self, rho):
+        ax, ay = self._args(rho)
+        kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+        return np.stack((np.cos(ax) @ (self.a * kx), np.cos(ay) @ (self.b * ky)), axis=-1)
+
+    def curvature_vector(self, rho):
+        ax, ay = self._args(rho)
+        kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+        return np.stack((-np.sin(ax) @ (self.a * kx**2), -np.sin(ay) @ (self.b * ky**2)), axis=-1)
+
+
+class CurveMotion(Motion):
+    """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
+
+    Time along the curve is arc length over speed; a table of arc length at cell edges plus
+    Gauss-Legendre inside a cell gives rho(t) by Newton's method to machine precision.
+    """
+
+    CELLS_PER_DEGREE = 64
+
+    def __init__(self, shape: CurveShape, speed: float) -> None:
+        self.shape = shape
+        self.speed = float(speed)
+        cells = self.CELLS_PER_DEGREE * max(1, shape.degree)
+        self._edges = np.linspace(0.0, shape.period, cells + 1)
+        pieces = self._arc(self._edges[:-1], self._edges[1:])
+        self._S = np.concatenate(([0.0], np.cumsum(pieces)))
+        self.length = float(self._S[-1])
+        if not self.length > 0.0:
+            raise ValueError("motion: the curve has zero length")
+        self.lap_time = self.length / self.speed
+
+    def _arc(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Arc length between rho = lo and rho = hi (same cell), Gauss-Legendre."""
+        x, w = quadrature._reference(quadrature.ORDER)
+        half = 0.5 * (hi - lo)
+        nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
+        speed = np.linalg.norm(self.shape.tangent(nodes), axis=-1)
+        return (speed @ w) * half
+
+    def _arc_to(self, rho: np.ndarray) -> np.ndarray:
+        """Arc length from 0 to rho in [0, period]."""
+        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
+        return self._S[k] + self._arc(self._edges[k], rho)
+
+    def rho(self, t: np.ndarray) -> np.ndarray:
+        """rho(t) within the current lap, in [0, period)."""
+        s = np.mod(self.speed * np.asarray(t, float), self.length)
+        k = np.clip(np.searchsorted(self._S, s, side="right") - 1, 0, self._edges.size - 2)
+        e0, e1 = self._edges[k], self._edges[k + 1]
+        rho = e0 + (s - self._S[k]) / (self._S[k + 1] - self._S[k]) * (e1 - e0)
+        for _ in range(4):
+            err = self._S[k] + self._arc(e0, rho) - s
+            rho = np.clip(rho - err / np.linalg.norm(self.shape.tangent(rho), axis=-1), e0, e1)
+        return rho
+
+    def position(self, t):
+        return self.shape.point(self.rho(t))
+
+    def velocity(self, t):
+        tangent = self.shape.tangent(self.rho(t))
+        return self.speed * tangent / np.linalg.norm(tangent, axis=-1, keepdims=True)
+
+    @cached_property
+    def max_acceleration(self) -> float:
+        """v^2 times the largest curvature, from 4096 points of a lap with a 25% margin."""
+        rho = np.linspace(0.0, self.shape.period, 4096, endpoint=False)
+        d1, d2 = self.shape.tangent(rho), self.shape.curvature_vector(rho)
+        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        kappa = cross / np.linalg.norm(d1, axis=-1) ** 3
+        return 1.25 * self.speed**2 * float(kappa.max())
+
+    def intervals(self, w, r, t0, t1):
+        K = 2 * self.shape.degree
+        n = 2 * K + 1
+        rho = np.arange(n) * self.shape.period / n
+        g = np.sum((self.shape.point(rho) - w) ** 2, axis=-1) - r * r
+        roots = trig_roots(trig_coefficients(g), period=self.shape.period)
+        if roots.size == 0:
+            inside = g[0] < 0.0
+            arcs = [(0.0, self.lap_time)] if inside else []
+        else:
+            mids = 0.5 * (roots + np.append(roots[1:], roots[0] + self.shape.period))
+            gm = np.sum((self.shape.point(mids) - w) ** 2, axis=-1) - r * r
+            times = self._arc_to(roots) / self.speed
+            arcs = []
+            for k in np.flatnonzero(gm < 0.0):
+                start = times[k]
+                end = times[(k + 1) % roots.size] + (self.lap_time if k + 1 == roots.size else 0.0)
+                arcs.append((start, end))
+        if not arcs:
+            return []
+        first = int(np.floor(t0 / self.lap_time)) - 1
+        last = int(np.floor(t1 / self.lap_time)) if np.isfinite(t1) else first + 2
+        laps = np.arange(first, last + 1) * self.lap_time
+        s = np.concatenate([laps + a for a, _ in arcs])
+        e = np.concatenate([laps + b for _, b in arcs])
+        return _merge(np.maximum(s, t0), np.minimum(e, t1), 1e-12 * max(1.0, self.lap_time))
+
+    def distance_integral(self, w, a, ts):
+        ts = np.asarray(ts, dtype=float)
+        if ts.size == 0:
+            return ts
+        top = float(ts.max())
+        step = 0.02 * self.lap_time
+        grid = np.arange(a + step, top, step) if top > a + step else np.empty(0)
+        pts = np.concatenate((ts, grid))
+        vals = quadrature.cumulative(lambda t: np.linalg.norm(self.position(t) - w, axis=-1), a, pts)
+        return vals[: ts.size]
+
+
+def build_motion(agent: AgentSpec, mission: MissionSpec) -> Motion:
+    """The motion of an agent as its spec describes it."""
+    m = agent.motion
+    if isinstance(m, WaypointsSpec):
+        return WaypointMotion(np.asarray(agent.start), np.asarray(m.points), m.loop, agent.speed, mission.horizon)
+    if isinstance(m, EllipseSpec):
+        return CurveMotion(Ellipse(m.center, m.axes, m.orientation), agent.speed)
+    if isinstance(m, FourierSpec):
+        anchor = mission.base.position if mission.base is not None else agent.start
+        return CurveMotion(FourierCurve(m.frequency, m.a, m.b, m.phase_x, m.phase_y, anchor), agent.speed)
+    raise TypeError(f"unknown motion spec {type(m).__name__}")

@@ -1,0 +1,104 @@
+"""The objective of a run: J1, J2, J3, J4, Jf and J of P4.2 (4.11)-(4.22), normalized as in
+Section 4.1.7, and its Chapter 3 form for data collection (P3.2, (3.25), (3.48)).
+
+Both engines use the integrand below, so they score a path identically; they differ only in
+how they integrate it (Gauss-Legendre per mode against a Riemann sum).
+
+Normalizing factors (Section 4.1.7), with our two generalizations documented in
+``docs/model.md``: sigma_i(0) is read as the mean inflow rate, and the data upper bound
+T * sum sigma_i also counts the initial contents sum X_i(0) (identical in the thesis cases,
+which start empty; it keeps the factors positive for missions without inflow).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.hull import InverseDistanceMoments, mission_moments
+from models.spec import MissionSpec
+
+
+@dataclass(frozen=True)
+class Normalizers:
+    """M_X = M_Y = M_Z, M_I, M_R of Section 4.1.7."""
+
+    M_X: float
+    M_I: float
+    M_R: float
+
+
+def normalizers(spec: MissionSpec) -> Normalizers:
+    (x0, x1), (y0, y1) = spec.space
+    L1, L2 = x1 - x0, y1 - y0
+    T = spec.horizon
+    data = T * sum(t.arrival.mean_rate for t in spec.targets) + sum(t.initial for t in spec.targets)
+    data = data if data > 0.0 else 1.0
+    factors = spec.M + (1 if spec.delivers else 0)  # distances in the idling product (4.15)
+    M_I = float(np.logaddexp(0.0, factors * np.log(np.hypot(L1, L2))))
+    r_bar = float(np.mean([min(t.range_for(j) for j in range(spec.N)) for t in spec.targets]))
+    M_R = L1 * L2 * (L1**2 + L2**2) / r_bar * data
+    return Normalizers(M_X=data, M_I=M_I, M_R=M_R)
+
+
+class Objective:
+    """Integrands of J1..J4 at given states and agent positions, and the final score."""
+
+    def __init__(self, spec: MissionSpec) -> None:
+        self.spec = spec
+        self.norm = normalizers(spec)
+        self.alpha = np.array([t.weight for t in spec.targets])
+        self.w = np.array([t.position for t in spec.targets], dtype=float)
+        self.r = np.array([[t.range_for(j) for j in range(spec.N)] for t in spec.targets], dtype=float)
+        base = spec.base if spec.delivers else None
+        self.wB = None if base is None else np.asarray(base.position, float)
+        self.rB = None if base is None else np.array([base.range_for(j) for j in range(spec.N)], float)
+        r_i = self.r.min(axis=1)  # r_i = min_j r_ij in (4.17)
+        r_B = None if base is None else float(self.rB.min())
+        self.moments, self.base_moments, self.hull = mission_moments(self.w, r_i, self.wB, r_B)
+
+    def integrand(self, X: np.ndarray, Z: np.ndarray, Y: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """(J1, J2, J3, J4)(t) at n instants: X (M, n), Z (M, N, n), Y (M, n), S (N, n, 2).
+
+        J1 (4.11), J2 (4.12), J3 (4.16) with I_j of (4.15) in log-sum form so it cannot
+        overflow, J4 (4.20) from the hull moments (a quadratic in s_j per target).
+        Returns shape (4, n).
+        """
+        nz = self.norm
+        a = self.alpha
+        j1 = a @ X / nz.M_X
+        j2 = a @ Y / nz.M_X if self.spec.delivers else np.zeros(X.shape[1])
+        d = np.linalg.norm(S[None, :, :, :] - self.w[:, None, None, :], axis=-1)  # (M, N, n)
+        with np.errstate(divide="ignore"):
+            log_prod = np.log(np.maximum(d - self.r[:, :, None], 0.0)).sum(axis=0)  # (N, n)
+            if self.wB is not None:
+                dB = np.linalg.norm(S - self.wB, axis=-1)
+                log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
+        j3 = np.logaddexp(0.0, log_prod).sum(axis=0) / nz.M_I if self.spec.delivers else np.zeros(X.shape[1])
+        Q = np.stack([m.quadratic(S) for m in self.moments])  # (M, N, n)
+        j4 = np.einsum("i,in,ijn->n", a, X, Q)
+        if self.base_moments is not None:
+            j4 = j4 + np.einsum("i,ijn,jn->n", a, Z, self.base_moments.quadratic(S))
+        return np.stack((j1, j2, j3, j4 / nz.M_R))
+
+    def score(self, integrals: np.ndarray, Z_final: np.ndarray) -> dict[str, float]:
+        """J and its components from the time integrals of (J1..J4) and Z(T).
+
+        Components are reported as time averages (1/T) int J_k dt; harvesting:
+        J = q J1 - (1 - q) J2 + J3 + J4 + Jf (P4.2, (4.22)) with Jf of (4.21);
+        collection: J = J1 + J4 (P3.2, (3.59), the potential term normalized as J4).
+        """
+        T = self.spec.horizon
+        j1, j2, j3, j4 = (float(v) / T for v in integrals)
+        if self.spec.delivers:
+            jf = float(self.alpha @ Z_final.sum(axis=1)) / (T * self.norm.M_X)
+            q = self.spec.q
+            J = q * j1 - (1.0 - q) * j2 + j3 + j4 + jf
+        else:
+            jf = 0.0
+            J = j1 + j4
+        return {"J": J, "J1": j1, "J2": j2, "J3": j3, "J4": j4, "Jf": jf}
+
+
+__all__ = ["InverseDistanceMoments", "Normalizers", "Objective", "normalizers"]

@@ -1,0 +1,141 @@
+"""Run one mission on either engine and collect what a user needs from the run.
+
+``simulate(mission, engine="event")`` builds the hybrid system, gives each agent and each
+target a SimPy process (:mod:`des.kernel`), runs to the horizon and returns a
+:class:`RunResult`. ``engine="time"`` steps the same system with a fixed ``dt``
+(:mod:`des.timestep`) for validation.
+"""
+
+from __future__ import annotations
+
+import time as wallclock
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from des.bus import Listener
+from des.events import Event
+from des.kernel import Simulation
+from des.timestep import run_fixed_step
+from models.harvesting import KINDS, HarvestingSystem, rank
+from models.spec import MissionSpec
+
+PLOT_SAMPLES = 1000
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced: the events, a JSON-ready summary, samples for plots."""
+
+    mission: MissionSpec
+    events: pd.DataFrame
+    summary: dict
+    samples: pd.DataFrame
+    paths: list[np.ndarray]
+    system: HarvestingSystem
+
+
+class _AgentProcess:
+    def __init__(self, system: HarvestingSystem, j: int) -> None:
+        self.system, self.j = system, j
+
+    def predict(self):
+        return self.system.predict_agent(self.j)
+
+    def wake(self, time: float) -> Event | None:
+        return None
+
+
+class _TargetProcess:
+    def __init__(self, system: HarvestingSystem, i: int) -> None:
+        self.system, self.i = system, i
+
+    def predict(self):
+        return self.system.predict_target(self.i)
+
+    def wake(self, time: float) -> Event | None:
+        return self.system.packet_wake(self.i, time)
+
+
+def _sampler(sim: Simulation, system: HarvestingSystem, every: float, rows: list):
+    """Reads the lazy state on a grid for plots; it never changes the dynamics."""
+    while True:
+        X, Z, Y = system.values(np.array([sim.env.now]))
+        rows.append((sim.env.now, float(X.sum()), float(Z.sum()), float(Y.sum())))
+        yield sim.env.timeout(every)
+
+
+def simulate(
+    mission: MissionSpec,
+    *,
+    engine: str = "event",
+    dt: float | None = None,
+    seed: int | None = None,
+    listeners: Iterable[Listener] = (),
+) -> RunResult:
+    """Simulate ``mission`` over [0, T] and score it.
+
+    ``seed`` defaults to the mission's own seed, else 0. ``listeners`` are subscribed to the
+    event bus (event engine only) in the given order, after the trace.
+    """
+    if engine not in ("event", "time"):
+        raise ValueError(f"engine: must be 'event' or 'time', got {engine!r}")
+    if engine == "time" and not (dt is not None and dt > 0.0):
+        raise ValueError(f"dt: the time-driven engine needs dt > 0, got {dt}")
+    seed = (mission.seed if mission.seed is not None else 0) if seed is None else int(seed)
+    started = wallclock.perf_counter()
+    system = HarvestingSystem(mission, seed)
+    samples: list[tuple[float, float, float, float]] = []
+    every = mission.horizon / PLOT_SAMPLES
+    if engine == "event":
+        sim = Simulation(mission.horizon, system.apply, system.view, rank)
+        for listener in listeners:
+            sim.bus.subscribe(listener)
+        for j in range(mission.N):
+            sim.add(("agent", j), _AgentProcess(system, j))
+        for i in range(mission.M):
+            sim.add(("target", i), _TargetProcess(system, i))
+        sim.env.process(_sampler(sim, system, every, samples))
+        sim.run()
+        system.finish()
+        trace = sim.trace
+    else:
+        stride = max(1, int(round(every / dt)))
+        counter = iter(range(10**12))
+
+        def monitor(t: float) -> None:
+            if next(counter) % stride == 0:
+                samples.append((t, float(system.X.sum()), float(system.Z.sum()), float(system.Y.sum())))
+
+        trace = run_fixed_step(system, mission.horizon, dt, on_step=monitor)
+    wall = wallclock.perf_counter() - started
+    samples.append((mission.horizon, float(system.X.sum()), float(system.Z.sum()), float(system.Y.sum())))
+
+    arrived = system.arrived(mission.horizon)
+    total = float(system.X.sum() + system.Z.sum() + system.Y.sum())
+    counts = {kind: 0 for kind in KINDS}
+    counts.update(trace.counts())
+    summary = {
+        **system.score(),
+        "X_final": system.X.tolist(),
+        "Z_final": system.Z.tolist(),
+        "Y_final": system.Y.tolist(),
+        "arrived_total": arrived,
+        "initial_total": system.X0_total,
+        "conservation_error": abs(total - system.X0_total - arrived) / max(1.0, system.X0_total + arrived),
+        "event_counts": counts,
+        "events_total": len(trace.events),
+        "engine": engine,
+        "dt": dt,
+        "seed": seed,
+        "horizon": mission.horizon,
+        "mission": mission.name,
+        "kind": mission.kind,
+        "wall_time_s": wall,
+    }
+    grid = np.linspace(0.0, mission.horizon, PLOT_SAMPLES + 1)
+    paths = [m.position(grid) for m in system.motions]
+    frame = pd.DataFrame(samples, columns=["time", "X_total", "Z_total", "Y_total"])
+    return RunResult(mission, trace.to_frame(), summary, frame, paths, system)

@@ -1,0 +1,193 @@
+"""Mission specification records: one declarative, immutable description of a mission.
+
+These dataclasses are what a mission file (TOML, ``docs/mission-format.md``) or Python code
+produces after validation (:mod:`models.mission`). The simulators read only these records.
+Per-pair quantities of the thesis (``r_ij``, ``mu_ij``) may be given per agent; the helpers
+``range_for`` and ``rate_for`` resolve them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+Point = tuple[float, float]
+
+FOURIER_MAX_RATIO_TERM = 12
+"""A Fourier curve closes only if f_x / f_y = p / q with integers p, q <= this bound."""
+
+
+@dataclass(frozen=True)
+class ArrivalSpec:
+    """Data inflow sigma_i(t) of a target (Section 4.1.1, 4.4).
+
+    ``constant``: sigma = rate. ``poisson``: packets of ``size`` at Poisson times of ``rate``
+    (mean inflow rate * size). ``piecewise-linear``: a random rate, linear between breakpoints
+    every ``period`` time units, with breakpoint values i.i.d. uniform on
+    [mean - spread, mean + spread] (so its mean is ``mean``).
+    """
+
+    kind: str
+    rate: float = 0.0
+    size: float = 1.0
+    mean: float = 0.0
+    period: float = 1.0
+    spread: float | None = None  # None means spread = mean
+
+    @property
+    def mean_rate(self) -> float:
+        """E[sigma_i]: used as sigma_i(0) in the normalizing factors (Section 4.1.7)."""
+        if self.kind == "constant":
+            return self.rate
+        if self.kind == "poisson":
+            return self.rate * self.size
+        return self.mean
+
+
+@dataclass(frozen=True)
+class WaypointsSpec:
+    """Straight legs at the agent's speed through ``points``; with ``loop`` the tour repeats
+    (back to the first point), without it the agent stops at the last point."""
+
+    points: tuple[Point, ...]
+    loop: bool = False
+    kind: str = "waypoints"
+
+
+@dataclass(frozen=True)
+class EllipseSpec:
+    """Ellipse (4.70): center [A, B], axes [a, b], orientation phi; travelled at constant speed
+    (4.71) from eccentric anomaly rho = 0."""
+
+    center: Point
+    axes: Point
+    orientation: float = 0.0
+    kind: str = "ellipse"
+
+    def point(self, rho: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Position (4.70) at eccentric anomaly ``rho`` (arrays of the shape of ``rho``)."""
+        rho = np.asarray(rho, dtype=float)
+        (A, B), (a, b), phi = self.center, self.axes, self.orientation
+        c, s = np.cos(rho), np.sin(rho)
+        return (A + a * c * math.cos(phi) - b * s * math.sin(phi),
+                B + a * c * math.sin(phi) + b * s * math.cos(phi))
+
+
+@dataclass(frozen=True)
+class FourierSpec:
+    """Fourier closed curve (4.74) with base frequencies [f_x, f_y], amplitudes a_n, b_n and
+    phases; the constant terms a_0, b_0 come from the anchor constraint (4.75)."""
+
+    frequency: Point
+    a: tuple[float, ...]
+    b: tuple[float, ...]
+    phase_x: tuple[float, ...]
+    phase_y: tuple[float, ...]
+    kind: str = "fourier"
+
+    def offsets(self, anchor: Point) -> Point:
+        """The constant terms (a_0, b_0) of (4.75) that put the curve's rho = 0 point at
+        ``anchor`` (the base for harvesting, the agent's start for collection)."""
+        return (anchor[0] - sum(a * math.sin(p) for a, p in zip(self.a, self.phase_x)),
+                anchor[1] - sum(b * math.sin(p) for b, p in zip(self.b, self.phase_y)))
+
+    @property
+    def period(self) -> float:
+        """Smallest rho-period of the closed curve: p / f_x = q / f_y where f_x / f_y = p / q in
+        lowest terms (p, q <= FOURIER_MAX_RATIO_TERM; a mission checks this on load)."""
+        fx, fy = self.frequency
+        p = Fraction(fx / fy).limit_denominator(FOURIER_MAX_RATIO_TERM).numerator
+        return p / fx
+
+    def point(self, rho: ArrayLike, anchor: Point) -> tuple[np.ndarray, np.ndarray]:
+        """Position (4.74) at parameter ``rho`` (arrays of the shape of ``rho``), with the
+        constant terms from ``anchor`` by (4.75)."""
+        rho = np.asarray(rho, dtype=float)
+        a0, b0 = self.offsets(anchor)
+        return (a0 + _fourier_sum(rho, self.frequency[0], self.a, self.phase_x),
+                b0 + _fourier_sum(rho, self.frequency[1], self.b, self.phase_y))
+
+
+def _fourier_sum(rho: np.ndarray, f: float, amplitudes: tuple[float, ...],
+                 phases: tuple[float, ...]) -> np.ndarray:
+    """sum_n amplitude_n sin(2 pi n f rho + phase_n), n = 1.., evaluated elementwise on rho."""
+    n = np.arange(1, len(amplitudes) + 1)
+    angles = 2.0 * np.pi * f * np.multiply.outer(rho, n) + np.asarray(phases, dtype=float)
+    return (np.asarray(amplitudes, dtype=float) * np.sin(angles)).sum(axis=-1)
+
+
+MotionSpec = WaypointsSpec | EllipseSpec | FourierSpec
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """A data source w_i with range r_i (or r_ij per agent), collect rate mu_i (or mu_ij),
+    initial content X_i(0), inflow sigma_i and weight alpha_i."""
+
+    position: Point
+    range: float | tuple[float, ...]
+    collect_rate: float | tuple[float, ...]
+    arrival: ArrivalSpec
+    initial: float = 0.0
+    weight: float = 1.0
+
+    def range_for(self, agent: int) -> float:
+        return self.range if isinstance(self.range, float) else self.range[agent]
+
+    def rate_for(self, agent: int) -> float:
+        cr = self.collect_rate
+        return cr if isinstance(cr, float) else cr[agent]
+
+
+@dataclass(frozen=True)
+class BaseSpec:
+    """The base w_B with delivery range r_B (or r_Bj per agent)."""
+
+    position: Point
+    range: float | tuple[float, ...]
+
+    def range_for(self, agent: int) -> float:
+        return self.range if isinstance(self.range, float) else self.range[agent]
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """A mobile agent: start s_j(0), speed, delivery rate beta_j and its motion source."""
+
+    start: Point
+    speed: float
+    motion: MotionSpec
+    deliver_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """A whole mission. ``kind`` is ``"harvesting"`` (Chapter 4) or ``"collection"``
+    (Chapter 3: no delivery, base optional)."""
+
+    kind: str
+    horizon: float
+    space: tuple[Point, Point]
+    targets: tuple[TargetSpec, ...]
+    agents: tuple[AgentSpec, ...]
+    base: BaseSpec | None = None
+    q: float = 0.5
+    name: str = ""
+    seed: int | None = None
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def M(self) -> int:
+        return len(self.targets)
+
+    @property
+    def N(self) -> int:
+        return len(self.agents)
+
+    @property
+    def delivers(self) -> bool:
+        return self.kind == "harvesting"
