@@ -125,11 +125,9 @@ class HarvestingSystem:
         self.connected = np.full(self.M, -1)
         for i in range(self.M):
             self._reconnect(i)
-        self.empty = np.zeros(self.M, dtype=bool)  # X_i = 0 while collected at rate sigma_i
-        for i in range(self.M):
-            c = self.connected[i]
-            if c >= 0 and self.X[i] == 0.0:
-                self.empty[i] = self._sigma(i, 0.0) <= self.mu[i, c] * self._p(i, c, 0.0)
+        # X_i held at 0: either collected at exactly the inflow rate (4.6), or with no inflow.
+        # An empty queue with inflow and no collector leaves 0 at once: xi+ at t = 0.
+        self.empty = self.X == 0.0
 
     # ------------------------------------------------------------------ geometry
     def _build_schedules(self) -> None:
@@ -244,14 +242,11 @@ class HarvestingSystem:
             self.inside[i, j] = True
             if self.connected[i] < 0:
                 self.connected[i] = j
-                self.empty[i] = self.X[i] == 0.0 and self._sigma(i, self.time) <= 0.0
             return {("target", i)}
         if kind == "delta+":
             self.inside[i, j] = False
             if self.connected[i] == j:
                 self._reconnect(i)
-                if self.connected[i] < 0 and self.empty[i] and self._sigma(i, self.time) <= 0.0:
-                    self.empty[i] = False  # nothing flows in: X stays at 0, no event
             return {("target", i)}
         if kind == "xi0":
             c = self.connected[i]
@@ -313,9 +308,9 @@ class HarvestingSystem:
         packet = self.arrivals[i].next_packet(self.time)
         packet_wake = (packet, None) if packet < self.T else None
         c = self.connected[i]
-        if self.empty[i] and c < 0:
-            return (self.time, Event(self.time, "xi+", i, None, False))
         if c < 0:
+            if self.empty[i] and self._sigma(i, self.time) > 0.0:
+                return (self.time, Event(self.time, "xi+", i, None, False))
             return packet_wake
         t_end = min(self._exit_time(i, c), packet, self.T)
         if self.empty[i]:
@@ -347,16 +342,23 @@ class HarvestingSystem:
 
         K = arr.slope_bound() + mu * motion.speed / r
         start = a
-        if x0 <= 0.0:
-            # X = 0 and about to rise (after xi+ or an entry at X = 0): X(a + s) >= X'(a) s -
-            # K s^2 / 2 > 0 for s < 2 X'(a) / K; when X'(a) = 0 (xi+ at sigma = mu p) start one
-            # event-time tolerance later, below which two events are not told apart.
-            start = a + max(dX(a) / K, 1e-9 * self.T)
+        if x0 <= 0.0:  # X = 0 and rising (after xi+, or an entry with X = 0): where is X' < 0 next?
+            if arr.constant_rate is not None:
+                # X' < 0 exactly inside the disk of radius r (1 - sigma / mu): X rises until then
+                r_eff = r * (1.0 - arr.constant_rate / mu)
+                later = [s for s, _ in motion.intervals(w, r_eff, a, t_end) if s > a + 1e-12 * self.T]
+                if r_eff <= 0.0 or not later:
+                    return None
+                start = later[0]
+            else:  # X(a + s) >= X'(a) s - K s^2 / 2 > 0 for s < 2 X'(a) / K
+                start = a + max(dX(a) / K, 1e-9 * self.T)
             if start >= t_end:
                 return None
-            if X(start) <= 0.0:
-                return a
-        return first_root(X, dX, start, t_end, K, gtol=1e-13 * max(1.0, x0), xtol=1e-12 * max(1.0, self.T))
+        x_start = X(start)
+        if x_start <= 0.0:
+            return start
+        gtol = 1e-13 * max(1.0, x0) if x0 > 0.0 else 0.5 * min(1e-13, x_start)
+        return first_root(X, dX, start, t_end, K, gtol=gtol, xtol=1e-12 * max(1.0, self.T))
 
     def _xi_plus_time(self, i: int, c: int, t_end: float) -> float | None:
         """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5).
