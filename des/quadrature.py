@@ -21,13 +21,23 @@ def _reference(order: int) -> tuple[np.ndarray, np.ndarray]:
     return x, w
 
 
+GRADING = 0.15 ** np.arange(1, 9)  # geometric mesh towards each end of a mode
+
+
 def nodes(a: float, b: float, max_panel: float, order: int = ORDER) -> tuple[np.ndarray, np.ndarray]:
     """Composite Gauss-Legendre nodes and weights on [a, b] with panels no longer than
-    ``max_panel``. Returns empty arrays when b <= a."""
+    ``max_panel``, the two end panels refined geometrically (ratio 0.15) towards a and b.
+
+    A mode ends where a guard reaches zero, and integrands such as log(1 + d^+ prod d^+) (4.15)
+    have an endpoint singularity there (d^+ -> 0); geometric grading integrates it to near
+    machine precision where uniform panels would leave ~1e-4. Returns empty arrays if b <= a.
+    """
     if b <= a:
         return np.empty(0), np.empty(0)
-    panels = max(1, int(np.ceil((b - a) / max_panel)))
-    edges = np.linspace(a, b, panels + 1)
+    panels = max(2, int(np.ceil((b - a) / max_panel)))
+    uniform = np.linspace(a, b, panels + 1)
+    h0, h1 = uniform[1] - a, b - uniform[-2]
+    edges = np.concatenate(([a], a + h0 * GRADING[::-1], uniform[1:-1], b - h1 * GRADING, [b]))
     x, w = _reference(order)
     half = 0.5 * np.diff(edges)
     mid = 0.5 * (edges[:-1] + edges[1:])

@@ -74,11 +74,13 @@ def simulate(
     dt: float | None = None,
     seed: int | None = None,
     listeners: Iterable[Listener] = (),
+    plot_samples: int = PLOT_SAMPLES,
 ) -> RunResult:
     """Simulate ``mission`` over [0, T] and score it.
 
     ``seed`` defaults to the mission's own seed, else 0. ``listeners`` are subscribed to the
-    event bus (event engine only) in the given order, after the trace.
+    event bus (event engine only) in the given order, after the trace. ``plot_samples`` is the
+    number of state samples kept for plots (0: none, e.g. when timing the engine).
     """
     if engine not in ("event", "time"):
         raise ValueError(f"engine: must be 'event' or 'time', got {engine!r}")
@@ -88,7 +90,7 @@ def simulate(
     started = wallclock.perf_counter()
     system = HarvestingSystem(mission, seed)
     samples: list[tuple[float, float, float, float]] = []
-    every = mission.horizon / PLOT_SAMPLES
+    every = mission.horizon / max(plot_samples, 1)
     if engine == "event":
         sim = Simulation(mission.horizon, system.apply, system.view, rank)
         for listener in listeners:
@@ -97,7 +99,8 @@ def simulate(
             sim.add(("agent", j), _AgentProcess(system, j))
         for i in range(mission.M):
             sim.add(("target", i), _TargetProcess(system, i))
-        sim.env.process(_sampler(sim, system, every, samples))
+        if plot_samples > 0:
+            sim.env.process(_sampler(sim, system, every, samples))
         sim.run()
         system.finish()
         trace = sim.trace
@@ -106,7 +109,7 @@ def simulate(
         counter = iter(range(10**12))
 
         def monitor(t: float) -> None:
-            if next(counter) % stride == 0:
+            if plot_samples > 0 and next(counter) % stride == 0:
                 samples.append((t, float(system.X.sum()), float(system.Z.sum()), float(system.Y.sum())))
 
         trace = run_fixed_step(system, mission.horizon, dt, on_step=monitor)
@@ -135,7 +138,7 @@ def simulate(
         "kind": mission.kind,
         "wall_time_s": wall,
     }
-    grid = np.linspace(0.0, mission.horizon, PLOT_SAMPLES + 1)
+    grid = np.linspace(0.0, mission.horizon, max(plot_samples, 1) + 1)
     paths = [m.position(grid) for m in system.motions]
     frame = pd.DataFrame(samples, columns=["time", "X_total", "Z_total", "Y_total"])
     return RunResult(mission, trace.to_frame(), summary, frame, paths, system)
