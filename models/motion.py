@@ -116,6 +116,7 @@ class WaypointMotion(Motion):
         us.append(np.zeros(2))
         self.T0 = np.array(t0s)
         self.T1 = np.append(self.T0[1:], np.inf)
+        self._cache: dict[tuple[float, float], dict[str, np.ndarray]] = {}
         self.P0 = np.array(p0s)
         self.U = np.array(us)
 
@@ -151,40 +152,47 @@ class WaypointMotion(Motion):
         hi = np.minimum(np.minimum(hi, T1), t1)
         return _merge(lo, hi, 1e-12 * max(1.0, abs(t1) if np.isfinite(t1) else 1.0))
 
+    def _disk_terms(self, w: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-leg constants of |d_k + U_k tau| for one disk center, cached (a mission has few)."""
+        key = (float(w[0]), float(w[1]))
+        terms = self._cache.get(key)
+        if terms is None:
+            d = self.P0 - w
+            A = np.einsum("ij,ij->i", self.U, self.U)
+            B = np.einsum("ij,ij->i", d, self.U)
+            moving = A > 0.0
+            shift = B / np.where(moving, A, 1.0)
+            perp = d - shift[:, None] * self.U
+            h2 = np.einsum("ij,ij->i", perp, perp)
+            terms = {
+                "A": A, "moving": moving, "shift": shift, "h2": h2, "h": np.sqrt(h2),
+                "sA": np.sqrt(A), "dist0": np.sqrt(np.einsum("ij,ij->i", d, d)),
+            }
+            lengths = np.append(np.diff(self.T0), 0.0)  # the final hold is never integrated whole
+            terms["F0"] = self._F(terms, np.arange(self.T0.size), np.zeros(self.T0.size))
+            terms["full"] = self._F(terms, np.arange(self.T0.size), lengths) - terms["F0"]
+            self._cache[key] = terms
+        return terms
+
+    @staticmethod
+    def _F(c: dict[str, np.ndarray], k: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Antiderivative in tau of |d_k + U_k tau|: the closed form of int sqrt(A x^2 + h^2) dx."""
+        x = tau + c["shift"][k]
+        A, h, h2, sA = c["A"][k], c["h"][k], c["h2"][k], c["sA"][k]
+        S = np.sqrt(A * x * x + h2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            log_term = np.where(h > 0.0, h2 / (2.0 * np.where(sA > 0, sA, 1.0)) * np.arcsinh(sA * x / np.where(h > 0, h, 1.0)), 0.0)
+        return np.where(c["moving"][k], 0.5 * x * S + log_term, c["dist0"][k] * tau)
+
     def distance_integral(self, w, a, ts):
         ts = np.asarray(ts, dtype=float)
+        c = self._disk_terms(np.asarray(w, float))
         ka = int(self._piece(np.float64(a)))
-        kb = int(self._piece(np.float64(ts.max()))) if ts.size else ka
-        sl = slice(ka, kb + 1)
-        T0, P0, U = self.T0[sl], self.P0[sl], self.U[sl]
-        d = P0 - w
-        A = np.einsum("ij,ij->i", U, U)
-        B = np.einsum("ij,ij->i", d, U)
-        Asafe = np.where(A > 0.0, A, 1.0)
-        shift = B / Asafe
-        perp = d - shift[:, None] * U
-        h2 = np.einsum("ij,ij->i", perp, perp)
-        sA = np.sqrt(A)
-        h = np.sqrt(h2)
-        dist0 = np.sqrt(np.einsum("ij,ij->i", d, d))
-
-        def F(k: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            """Antiderivative of |d_k + U_k tau| in tau (closed form of int sqrt(A x^2 + h^2))."""
-            x = tau + shift[k]
-            Ak, hk, h2k, sAk = A[k], h[k], h2[k], sA[k]
-            S = np.sqrt(Ak * x * x + h2k)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                log_term = np.where(hk > 0.0, h2k / (2.0 * np.where(sAk > 0, sAk, 1.0)) * np.arcsinh(sAk * x / np.where(hk > 0, hk, 1.0)), 0.0)
-            moving = 0.5 * x * S + log_term
-            return np.where(Ak > 0.0, moving, dist0[k] * tau)
-
-        idx = np.arange(T0.size)
-        start = np.maximum(T0, a)
-        end = np.append(T0[1:], np.inf)
-        full = F(idx[:-1], end[:-1] - T0[:-1]) - F(idx[:-1], start[:-1] - T0[:-1])
-        prefix = np.concatenate(([0.0], np.cumsum(full)))
-        k = np.clip(np.searchsorted(T0, ts, side="right") - 1, 0, T0.size - 1)
-        return prefix[k] + F(k, ts - T0[k]) - F(k, start[k] - T0[k])
+        k = self._piece(ts)
+        # whole legs between a's leg and t's leg, summed locally (no long prefix sums: precision)
+        between = np.concatenate(([0.0], np.cumsum(c["full"][ka : int(k.max(initial=ka))])))
+        head = self._F(c, np.array([ka]), np.array([a - self.T0[ka]]))[0] - c["F0"][ka]
+        return between[k - ka] - head + self._F(c, k, ts - self.T0[k]) - c["F0"][k]
 
 
 class CurveShape(ABC):

@@ -57,6 +57,10 @@ class Objective:
         r_i = self.r.min(axis=1)  # r_i = min_j r_ij in (4.17)
         r_B = None if base is None else float(self.rB.min())
         self.moments, self.base_moments, self.hull = mission_moments(self.w, r_i, self.wB, r_B)
+        # stacked moments: sum_i alpha_i X_i (|s|^2 m0_i - 2 s.m1_i + m2_i) in one einsum
+        self._m0 = np.array([m.m0 for m in self.moments])
+        self._m1 = np.array([m.m1 for m in self.moments])
+        self._m2 = np.array([m.m2 for m in self.moments])
 
     def integrand(self, X: np.ndarray, Z: np.ndarray, Y: np.ndarray, S: np.ndarray) -> np.ndarray:
         """(J1, J2, J3, J4)(t) at n instants: X (M, n), Z (M, N, n), Y (M, n), S (N, n, 2).
@@ -76,8 +80,10 @@ class Objective:
                 dB = np.linalg.norm(S - self.wB, axis=-1)
                 log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
         j3 = np.logaddexp(0.0, log_prod).sum(axis=0) / nz.M_I if self.spec.delivers else np.zeros(X.shape[1])
-        Q = np.stack([m.quadratic(S) for m in self.moments])  # (M, N, n)
-        j4 = np.einsum("i,in,ijn->n", a, X, Q)
+        aX = a[:, None] * X  # (M, n)
+        s2 = np.einsum("jnk,jnk->jn", S, S)
+        j4 = np.einsum("in,i,jn->n", aX, self._m0, s2) - 2.0 * np.einsum("in,ik,jnk->n", aX, self._m1, S)
+        j4 = j4 + S.shape[0] * (self._m2 @ aX)
         if self.base_moments is not None:
             j4 = j4 + np.einsum("i,ijn,jn->n", a, Z, self.base_moments.quadratic(S))
         return np.stack((j1, j2, j3, j4 / nz.M_R))
