@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from models.motion import curve_shape
 from models.spec import (
     FOURIER_MAX_RATIO_TERM,
     AgentSpec,
@@ -372,8 +373,9 @@ def _check_curve_inside(motion: EllipseSpec | FourierSpec, anchor: Point, where:
                                       f"x in {_fmt((A - half_x, A + half_x))}, "
                                       f"y in {_fmt((B - half_y, B + half_y))}")
         return
-    rho = np.arange(_FOURIER_SAMPLES) * (motion.period / _FOURIER_SAMPLES)
-    x, y = motion.point(rho, anchor)
+    curve = curve_shape(motion, anchor)
+    rho = np.arange(_FOURIER_SAMPLES) * (curve.period / _FOURIER_SAMPLES)
+    x, y = curve.point(rho).T
     outside = ((x < space.xmin - tolerance) | (x > space.xmax + tolerance)
                | (y < space.ymin - tolerance) | (y > space.ymax + tolerance))
     if outside.any():
@@ -404,7 +406,7 @@ def _agent(value: object, where: str, kind: str, space: _Space,
                                                  "collection mission: it anchors the curve (4.75)")
         origin, origin_name = anchor, "the base, where (4.75) anchors the curve"
     else:
-        x0, y0 = motion.point(0.0)
+        x0, y0 = curve_shape(motion, (0.0, 0.0)).point(0.0)
         origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
     _check_curve_inside(motion, origin, f"{where}.motion", space)
     if start is None:

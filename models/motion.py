@@ -23,7 +23,7 @@ import numpy as np
 
 from des import quadrature
 from des.roots import trig_coefficients, trig_roots
-from models.spec import AgentSpec, EllipseSpec, FourierSpec, MissionSpec, WaypointsSpec
+from models.spec import FOURIER_MAX_RATIO_TERM, AgentSpec, EllipseSpec, FourierSpec, MissionSpec, Point, WaypointsSpec
 
 Interval = tuple[float, float]
 
@@ -246,7 +246,7 @@ class FourierCurve(CurveShape):
 
     def __init__(self, frequency, a, b, phase_x, phase_y, anchor) -> None:
         self.fx, self.fy = float(frequency[0]), float(frequency[1])
-        ratio = Fraction(self.fx / self.fy).limit_denominator(12)
+        ratio = Fraction(self.fx / self.fy).limit_denominator(FOURIER_MAX_RATIO_TERM)
         self.p, self.q = ratio.numerator, ratio.denominator
         self.a, self.b = np.asarray(a, float), np.asarray(b, float)
         self.phx, self.phy = np.asarray(phase_x, float), np.asarray(phase_y, float)
@@ -376,14 +376,18 @@ class CurveMotion(Motion):
         return vals[: ts.size]
 
 
+def curve_shape(spec: EllipseSpec | FourierSpec, anchor: Point) -> CurveShape:
+    """The closed curve a motion spec describes; ``anchor`` is the rho = 0 point of a Fourier
+    curve (4.75) (the base for harvesting, the agent's start for collection)."""
+    if isinstance(spec, EllipseSpec):
+        return Ellipse(spec.center, spec.axes, spec.orientation)
+    return FourierCurve(spec.frequency, spec.a, spec.b, spec.phase_x, spec.phase_y, anchor)
+
+
 def build_motion(agent: AgentSpec, mission: MissionSpec) -> Motion:
-    """The motion of an agent as its spec describes it."""
+    """The motion of an agent as its spec describes it (a validated spec: the start is the
+    curve's rho = 0 point, which for a Fourier curve is its anchor)."""
     m = agent.motion
     if isinstance(m, WaypointsSpec):
         return WaypointMotion(np.asarray(agent.start), np.asarray(m.points), m.loop, agent.speed, mission.horizon)
-    if isinstance(m, EllipseSpec):
-        return CurveMotion(Ellipse(m.center, m.axes, m.orientation), agent.speed)
-    if isinstance(m, FourierSpec):
-        anchor = mission.base.position if mission.base is not None else agent.start
-        return CurveMotion(FourierCurve(m.frequency, m.a, m.b, m.phase_x, m.phase_y, anchor), agent.speed)
-    raise TypeError(f"unknown motion spec {type(m).__name__}")
+    return CurveMotion(curve_shape(m, agent.start), agent.speed)

@@ -8,12 +8,7 @@ Per-pair quantities of the thesis (``r_ij``, ``mu_ij``) may be given per agent; 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from fractions import Fraction
-
-import numpy as np
-from numpy.typing import ArrayLike
 
 Point = tuple[float, float]
 
@@ -68,14 +63,6 @@ class EllipseSpec:
     orientation: float = 0.0
     kind: str = "ellipse"
 
-    def point(self, rho: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Position (4.70) at eccentric anomaly ``rho`` (arrays of the shape of ``rho``)."""
-        rho = np.asarray(rho, dtype=float)
-        (A, B), (a, b), phi = self.center, self.axes, self.orientation
-        c, s = np.cos(rho), np.sin(rho)
-        return (A + a * c * math.cos(phi) - b * s * math.sin(phi),
-                B + a * c * math.sin(phi) + b * s * math.cos(phi))
-
 
 @dataclass(frozen=True)
 class FourierSpec:
@@ -88,36 +75,6 @@ class FourierSpec:
     phase_x: tuple[float, ...]
     phase_y: tuple[float, ...]
     kind: str = "fourier"
-
-    def offsets(self, anchor: Point) -> Point:
-        """The constant terms (a_0, b_0) of (4.75) that put the curve's rho = 0 point at
-        ``anchor`` (the base for harvesting, the agent's start for collection)."""
-        return (anchor[0] - sum(a * math.sin(p) for a, p in zip(self.a, self.phase_x)),
-                anchor[1] - sum(b * math.sin(p) for b, p in zip(self.b, self.phase_y)))
-
-    @property
-    def period(self) -> float:
-        """Smallest rho-period of the closed curve: p / f_x = q / f_y where f_x / f_y = p / q in
-        lowest terms (p, q <= FOURIER_MAX_RATIO_TERM; a mission checks this on load)."""
-        fx, fy = self.frequency
-        p = Fraction(fx / fy).limit_denominator(FOURIER_MAX_RATIO_TERM).numerator
-        return p / fx
-
-    def point(self, rho: ArrayLike, anchor: Point) -> tuple[np.ndarray, np.ndarray]:
-        """Position (4.74) at parameter ``rho`` (arrays of the shape of ``rho``), with the
-        constant terms from ``anchor`` by (4.75)."""
-        rho = np.asarray(rho, dtype=float)
-        a0, b0 = self.offsets(anchor)
-        return (a0 + _fourier_sum(rho, self.frequency[0], self.a, self.phase_x),
-                b0 + _fourier_sum(rho, self.frequency[1], self.b, self.phase_y))
-
-
-def _fourier_sum(rho: np.ndarray, f: float, amplitudes: tuple[float, ...],
-                 phases: tuple[float, ...]) -> np.ndarray:
-    """sum_n amplitude_n sin(2 pi n f rho + phase_n), n = 1.., evaluated elementwise on rho."""
-    n = np.arange(1, len(amplitudes) + 1)
-    angles = 2.0 * np.pi * f * np.multiply.outer(rho, n) + np.asarray(phases, dtype=float)
-    return (np.asarray(amplitudes, dtype=float) * np.sin(angles)).sum(axis=-1)
 
 
 MotionSpec = WaypointsSpec | EllipseSpec | FourierSpec

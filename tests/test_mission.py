@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from models.motion import curve_shape
 from models.mission import (
     AgentSpec,
     ArrivalSpec,
@@ -283,8 +284,8 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
         agent["motion"] = {"kind": "ellipse", "center": list(ellipse.center), "axes": axes,
                            "orientation": ellipse.orientation}
         if draw(st.booleans()):
-            x, y = ellipse.point(0.0)
-            agent["start"] = [float(x), float(y)]
+            (A, B), a, phi = ellipse.center, axes[0], ellipse.orientation
+            agent["start"] = [A + a * math.cos(phi), B + a * math.sin(phi)]  # (4.70) at rho = 0
     else:
         scale = draw(st.floats(0.05, 5.0))
         nx, ny = draw(st.integers(1, 3)), draw(st.integers(1, 3))
@@ -418,7 +419,7 @@ def test_collection_needs_no_base_and_no_delivery() -> None:
     agent = spec.agents[0]
     assert agent.deliver_rate == 0.0 and agent.start == (2.0, 2.0)
     assert isinstance(agent.motion, FourierSpec)
-    x, y = agent.motion.point(0.0, agent.start)
+    x, y = curve_shape(agent.motion, agent.start).point(0.0)
     assert (float(x), float(y)) == pytest.approx(agent.start)
 
 
