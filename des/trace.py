@@ -14,14 +14,19 @@ class Trace:
 
     def __init__(self) -> None:
         self.events: list[Event] = []
-        self.records: list[dict] = []
+        self.records: dict[str, dict[int, float]] = {}
 
     def on_event(self, event: Event, view: object) -> None:
         self.events.append(event)
 
     def record(self, **values: float) -> None:
-        """Keep extra values at the current event (e.g. a state a listener wants plotted)."""
-        self.records.append(values)
+        """Attach values to the event being dispatched (call from a listener's ``on_event``);
+        each name becomes a column of :meth:`to_frame`, empty where it was not recorded."""
+        if not self.events:
+            raise RuntimeError("Trace.record: no event is being dispatched")
+        row = len(self.events) - 1
+        for name, value in values.items():
+            self.records.setdefault(name, {})[row] = float(value)
 
     def to_frame(self) -> pd.DataFrame:
         """Events as a DataFrame: time, kind, target, agent (nullable Int64), exogenous."""
@@ -35,6 +40,8 @@ class Trace:
             },
             columns=EVENT_COLUMNS,
         )
+        for name, values in self.records.items():
+            frame[name] = pd.Series(values, index=list(values), dtype="float64").reindex(frame.index)
         return frame
 
     def counts(self) -> dict[str, int]:
