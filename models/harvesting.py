@@ -38,7 +38,7 @@ from des import quadrature
 from des.events import Event
 from des.roots import first_root
 from des.rng import RandomStreams
-from models.arrivals import Arrivals, build_arrivals
+from models.arrivals import Arrivals, PoissonArrivals, build_arrivals
 from models.motion import Motion, build_motion
 from models.objective import Objective
 from models.spec import MissionSpec
@@ -111,6 +111,11 @@ class HarvestingSystem:
         self.arrivals: list[Arrivals] = [
             build_arrivals(t.arrival, self.T, streams.stream(f"arrival/{i}")) for i, t in enumerate(spec.targets)
         ]
+        rates = [arr.constant_rate for arr in self.arrivals]
+        self._constant = np.array([r is not None for r in rates])
+        self._rates = np.array([r for r in rates if r is not None], dtype=float)
+        self._varying = [i for i, r in enumerate(rates) if r is None]
+        self._packets = [i for i, arr in enumerate(self.arrivals) if isinstance(arr, PoissonArrivals)]
         self.objective = Objective(spec)
         self.view = HarvestingView(self)
 
@@ -190,21 +195,25 @@ class HarvestingSystem:
         """X (M, n), Z (M, N, n), Y (M, n) at times ``ts`` >= now within the current mode."""
         a = self.time
         ts = np.asarray(ts, dtype=float)
+        smooth = np.empty((self.M, ts.size))
+        smooth[self._constant] = self._rates[:, None] * (ts - a)
+        for i in self._varying:
+            smooth[i] = self.arrivals[i].cumulative(a, ts)
         X = np.repeat(self.X[:, None], ts.size, axis=1)
+        for i in self._packets:
+            X[i] += self.arrivals[i].packets(a, ts)
         Z = np.repeat(self.Z[:, :, None], ts.size, axis=2)
         Y = np.repeat(self.Y[:, None], ts.size, axis=1)
-        for i, arr in enumerate(self.arrivals):
-            smooth = arr.cumulative(a, ts)
-            X[i] += arr.packets(a, ts)
+        for i in np.flatnonzero(self.connected >= 0):
             c = self.connected[i]
-            if c < 0:
-                X[i] += smooth
-            elif self.empty[i]:  # (4.6): mu~ p = sigma, everything arriving goes on board
-                Z[i, c] += smooth
+            if self.empty[i]:  # (4.6): mu~ p = sigma, everything arriving goes on board
+                Z[i, c] += smooth[i]
+                smooth[i] = 0.0
             else:
                 moved = self.mu[i, c] * self.motions[c].integral_p(self.w[i], self.r[i, c], a, ts)
-                X[i] += smooth - moved
+                smooth[i] -= moved
                 Z[i, c] += moved
+        X += smooth
         if self.delivers:
             for j in np.flatnonzero(self.at_base):
                 rows = np.flatnonzero(self.z_positive[:, j])

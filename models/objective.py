@@ -73,11 +73,11 @@ class Objective:
         a = self.alpha
         j1 = a @ X / nz.M_X
         j2 = a @ Y / nz.M_X if self.spec.delivers else np.zeros(X.shape[1])
-        d = np.linalg.norm(S[None, :, :, :] - self.w[:, None, None, :], axis=-1)  # (M, N, n)
+        d = np.hypot(S[None, :, :, 0] - self.w[:, None, None, 0], S[None, :, :, 1] - self.w[:, None, None, 1])  # (M, N, n)
         with np.errstate(divide="ignore"):
             log_prod = np.log(np.maximum(d - self.r[:, :, None], 0.0)).sum(axis=0)  # (N, n)
             if self.wB is not None:
-                dB = np.linalg.norm(S - self.wB, axis=-1)
+                dB = np.hypot(S[..., 0] - self.wB[0], S[..., 1] - self.wB[1])
                 log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
         j3 = np.logaddexp(0.0, log_prod).sum(axis=0) / nz.M_I if self.spec.delivers else np.zeros(X.shape[1])
         aX = a[:, None] * X  # (M, n)
