@@ -73,10 +73,22 @@ class Simulation:
         self._rank = rank
         self._signals: dict[Hashable, simpy.Event] = {}
         self._components: dict[Hashable, Component] = {}
+        self._last_time, self._same_time = -1.0, 0
         self.bus = EventBus(self._bookkeeping, view)
         self.bus.subscribe(self.trace)
 
+    MAX_EVENTS_AT_ONE_INSTANT = 10_000
+
     def _bookkeeping(self, event: Event) -> None:
+        if event.time == self._last_time:
+            self._same_time += 1
+            if self._same_time > self.MAX_EVENTS_AT_ONE_INSTANT:
+                raise RuntimeError(
+                    f"Zeno behaviour: more than {self.MAX_EVENTS_AT_ONE_INSTANT} events at t = {event.time!r} "
+                    f"(last: {event.kind}, target {event.target}, agent {event.agent})"
+                )
+        else:
+            self._last_time, self._same_time = event.time, 0
         self.replan(self._apply(event))
 
     def add(self, key: Hashable, component: Component) -> None:

@@ -1,0 +1,340 @@
+"""The ``edmas`` command: ``simulate``, ``run``, ``reproduce`` and ``list`` (see ``docs/cli.md``).
+
+Bad input of any kind ends with one line ``edmas: error: <field>: <problem>`` on stderr, exit
+status 2 and nothing written: every input is validated and the mission loaded before any output
+folder exists, and ``simulate`` / ``reproduce`` write into a hidden staging folder beside the
+destination that is moved into place only once everything succeeded. Heavy modules (pandas, the
+simulator, matplotlib) are imported by the commands that need them, so ``edmas list`` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import hashlib
+import math
+import os
+import re
+import shutil
+import sys
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, NoReturn
+
+METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
+"""The objective terms recorded per replication by ``edmas run``."""
+
+ENGINES = ("event", "time")
+
+
+class UsageError(Exception):
+    """Bad user input; its str is ``<field>: <problem>`` on one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors raise :class:`UsageError` instead of printing usage."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(_rephrase(message))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``edmas`` command line ``argv`` (default ``sys.argv[1:]``); return the exit status:
+    0 success, 1 some replications failed (``run``), 2 bad input, 130 interrupted."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.handler(args)
+    except UsageError as exc:
+        print(f"edmas: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("edmas: interrupted (rerun the same `edmas run` to resume)", file=sys.stderr)
+        return 130
+    except SystemExit as exc:  # --help and --version
+        return exc.code if isinstance(exc.code, int) else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``edmas`` and its subcommands."""
+    from analysis.report import edmas_version
+
+    parser = _Parser(prog="edmas", allow_abbrev=False,
+                     description="Event-driven simulation of multi-agent missions.")
+    parser.add_argument("--version", action="version", version=f"edmas {edmas_version()}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    sim = commands.add_parser("simulate", allow_abbrev=False, help="simulate one mission once",
+                              description="Simulate a mission once and write events.csv, "
+                              "summary.json, trajectories.png and queues.png into --out.")
+    _mission_args(sim)
+    sim.add_argument("--seed", type=_nonnegative_int, metavar="N",
+                     help="seed (default: the mission's seed, else 0)")
+    sim.set_defaults(handler=_simulate)
+
+    run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
+                              description="Run replications k = 0..N-1 with seed BASE + k and "
+                              "write one row per replication to --out/runs.csv (resumable).")
+    _mission_args(run)
+    run.add_argument("--replications", type=_positive_int, required=True, metavar="N",
+                     help="number of replications")
+    run.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="K",
+                     help="local worker processes; 1 runs serially (default: number of CPUs)")
+    run.add_argument("--seed", type=_nonnegative_int, metavar="BASE",
+                     help="seed of replication 0 (default: the mission's seed, else 0)")
+    run.set_defaults(handler=_run)
+
+    rep = commands.add_parser("reproduce", allow_abbrev=False, help="run registered experiments",
+                              description="Run the registered experiments (all by default) and "
+                              "write their tables, figures and report.md into --out.")
+    rep.add_argument("names", nargs="*", metavar="NAME", help="experiments to run (see edmas list)")
+    rep.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+                     help="output folder (default: results)")
+    rep.add_argument("--quick", action="store_true", help="smaller runs, for a fast check")
+    rep.set_defaults(handler=_reproduce)
+
+    lst = commands.add_parser("list", allow_abbrev=False, help="list the registered experiments")
+    lst.set_defaults(handler=_list)
+    return parser
+
+
+def _mission_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--engine", choices=ENGINES, default="event",
+                        help="event-driven (default) or time-driven reference engine")
+    parser.add_argument("--dt", type=_positive_float, metavar="X",
+                        help="time step of --engine time (required there)")
+
+
+# --- commands -----------------------------------------------------------------------------------
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    engine, dt = _engine(args)
+    seed = _seed(args.seed, mission)
+    _check_out(args.out)
+    from analysis.report import write_simulation
+    from models.mission import MissionError
+    from models.simulate import simulate
+
+    with _staged(args.out) as tmp:
+        try:
+            result = simulate(mission, engine=engine, dt=dt, seed=seed)
+        except MissionError as exc:
+            raise UsageError(str(exc)) from None
+        write_simulation(result, tmp)
+    s = result.summary
+    print(f"{args.out}: J={s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
+          f"{len(result.events)} events, {s['wall_time_s']:.3f} s")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    engine, dt = _engine(args)
+    base = _seed(args.seed, mission)
+    _check_out(args.out)
+    from analysis.runner import RunnerError, load_finished, run_replications
+
+    seeds = [base + k for k in range(args.replications)]
+    out_csv = args.out / "runs.csv"
+    config = {"mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest(),
+              "engine": engine, "dt": dt}
+    try:
+        load_finished(out_csv, seeds, METRICS, config)
+    except RunnerError as exc:
+        raise UsageError(str(exc)) from None
+    args.out.mkdir(parents=True, exist_ok=True)
+    fn = functools.partial(replication_metrics, mission=mission, engine=engine, dt=dt)
+    rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs, config=config,
+                            progress=None)
+    failed = int((rows["error"] != "").sum())
+    ok = rows.loc[rows["error"] == "", "J"]
+    sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
+    print(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
+          f"J mean {ok.mean():.6g} (standard error {sem:.3g})")
+    if failed:
+        print(f"edmas: {failed} of {len(rows)} replications failed; see the error column of "
+              f"{out_csv}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def replication_metrics(seed: int, *, mission: Any, engine: str,
+                        dt: float | None) -> dict[str, float]:
+    """One replication of ``edmas run``: simulate ``mission`` with ``seed``, return the
+    :data:`METRICS`. Module-level so that worker processes can unpickle it. No plot samples are
+    kept: they are not needed and never change the dynamics."""
+    from models.simulate import simulate
+
+    summary = simulate(mission, engine=engine, dt=dt, seed=seed, plot_samples=0).summary
+    return {m: float(summary[m]) for m in METRICS}
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from analysis import experiments
+
+    known = [e.name for e in experiments.experiments()]
+    names = list(dict.fromkeys(args.names)) or known
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise UsageError(f"{unknown[0]}: unknown experiment; known: {', '.join(known)}")
+    try:
+        for name in names:
+            experiments.get(name).check_inputs()
+    except experiments.ExperimentError as exc:
+        raise UsageError(str(exc)) from None
+    _check_out(args.out)
+    from analysis.report import write_report
+
+    entries = []
+    with _staged(args.out) as tmp:
+        for name in names:
+            experiment = experiments.get(name)
+            print(f"edmas: {name}: {experiment.title}", file=sys.stderr)
+            try:
+                output = experiments.run_experiment(experiment, tmp, args.quick)
+            except experiments.ExperimentError as exc:
+                raise UsageError(str(exc)) from None
+            entries.append((experiment, output))
+        command = " ".join(["edmas reproduce", *args.names, *(["--quick"] if args.quick else [])])
+        write_report(tmp, entries, command)
+    print(args.out / "report.md")
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    from analysis import experiments
+
+    registered = experiments.experiments()
+    width = max((len(e.name) for e in registered), default=0)
+    for e in registered:
+        print(f"{e.name:<{width}}  {e.title}")
+    return 0
+
+
+# --- validation ---------------------------------------------------------------------------------
+
+
+def _load_mission(path: Path) -> Any:
+    """Load and validate a mission file; any problem (missing or unreadable file, TOML syntax,
+    invalid value) becomes a :class:`UsageError` naming the file or field."""
+    from models.mission import MissionError, load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _engine(args: argparse.Namespace) -> tuple[str, float | None]:
+    """``--engine`` and ``--dt``, checked together: the time engine needs a step, the event
+    engine takes none."""
+    if args.engine == "time" and args.dt is None:
+        raise UsageError("--dt: required with --engine time (a time step > 0)")
+    if args.engine == "event" and args.dt is not None:
+        raise UsageError("--dt: only applies to --engine time")
+    return args.engine, args.dt
+
+
+def _seed(given: int | None, mission: Any) -> int:
+    if given is not None:
+        return given
+    return mission.seed if mission.seed is not None else 0
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an output path that cannot become a writable folder, before writing anything."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} exists and is not a folder")
+    ancestor = out
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UsageError(f"--out: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise UsageError(f"--out: {ancestor} is not writable")
+
+
+@contextmanager
+def _staged(dest: Path) -> Iterator[Path]:
+    """Yield a fresh hidden folder beside ``dest``; on success move its files into ``dest``
+    (created if needed, same-named files replaced), on failure remove it and any parent folders
+    created for it, so a failed command leaves nothing behind."""
+    created = [p for p in (dest.parent, *dest.parent.parents) if not p.exists()]
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.parent / f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp"
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for folder in created:
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+    if dest.exists():
+        for item in tmp.iterdir():
+            os.replace(item, dest / item.name)
+        tmp.rmdir()
+    else:
+        os.replace(tmp, dest)
+
+
+# --- argument types and messages ----------------------------------------------------------------
+
+
+def _positive_int(text: str) -> int:
+    value = _int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _rephrase(message: str) -> str:
+    """argparse's error messages in the ``<field>: <problem>`` form."""
+    if m := re.fullmatch(r"the following arguments are required: (.+)", message):
+        return f"{m[1]}: required"
+    if m := re.fullmatch(r"unrecognized arguments: (\S+).*", message):
+        return f"{m[1]}: unrecognized argument"
+    if m := re.fullmatch(r"argument (\S+?)(?:/\S+)?: (.+)", message):
+        return f"{m[1]}: {m[2]}"
+    return message
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

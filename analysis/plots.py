@@ -1,0 +1,96 @@
+"""Figures of one simulation run, drawn as in the thesis (Figures 4.4-4.11).
+
+Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, never through pyplot:
+plotting needs no display, does not switch the caller's backend, keeps no global state and gives
+the same bytes for the same run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+TARGET_COLOR = "tab:blue"
+BASE_COLOR = "tab:green"
+AGENT_COLOR = "tab:gray"
+
+
+def plot_trajectories(result: Any, path: Path) -> None:
+    """Agent paths over [0, T], targets with their range circles, the base with its range and
+    the mission space's bounds, with equal aspect. ``result`` is a ``models.simulate.RunResult``."""
+    mission = result.mission
+    fig = _figure((6.0, 6.0))
+    ax = fig.add_subplot()
+    (x0, x1), (y0, y1) = mission.space
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, color="black", lw=1.0,
+                           label="mission space"))
+    for i, target in enumerate(mission.targets):
+        x, y = target.position
+        ax.plot([x], [y], "o", color=TARGET_COLOR, ms=5, label="targets" if i == 0 else None)
+        for r in _ranges(target, mission.N):
+            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8, color=TARGET_COLOR,
+                                label="target range" if i == 0 else None))
+        ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    if mission.base is not None:
+        x, y = mission.base.position
+        ax.plot([x], [y], "s", color=BASE_COLOR, ms=7, label="base")
+        for r in _ranges(mission.base, mission.N):
+            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8, color=BASE_COLOR,
+                                label="base range"))
+    colors = matplotlib.colormaps["tab10"].colors
+    for j, positions in enumerate(result.paths):
+        color = colors[(j + 3) % len(colors)]
+        ax.plot(positions[:, 0], positions[:, 1], "-", lw=1.2, color=color, label=f"agent {j}")
+        ax.plot(positions[:1, 0], positions[:1, 1], "^", color=color, ms=6)
+    pad = 0.03 * max(x1 - x0, y1 - y0)
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title(f"{mission.name or 'mission'}: trajectories (start ^)")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    _save(fig, path)
+
+
+def plot_queues(result: Any, path: Path) -> None:
+    """Total data at the targets (blue), on board the agents (gray) and at the base (green)
+    against time, as in the bottom panels of thesis Figures 4.4-4.11."""
+    samples = result.samples
+    fig = _figure((7.0, 3.2))
+    ax = fig.add_subplot()
+    ax.plot(samples["time"], samples["X_total"], color=TARGET_COLOR, lw=1.2,
+            label="at targets (sum X)")
+    ax.plot(samples["time"], samples["Z_total"], color=AGENT_COLOR, lw=0.8, ls="--",
+            label="on agents (sum Z)")
+    if result.mission.delivers:
+        ax.plot(samples["time"], samples["Y_total"], color=BASE_COLOR, lw=1.2,
+                label="at base (sum Y)")
+    ax.set_xlim(0.0, result.mission.horizon)
+    ax.set_xlabel("time")
+    ax.set_ylabel("data")
+    ax.set_title(f"{result.mission.name or 'mission'}: total data")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    _save(fig, path)
+
+
+def _ranges(site: Any, n_agents: int) -> list[float]:
+    """The distinct ranges of a target or the base over the agents (one circle each)."""
+    return sorted({float(site.range_for(j)) for j in range(max(n_agents, 1))})
+
+
+def _figure(size: tuple[float, float]) -> Figure:
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> None:
+    """Write PNG without a software stamp, so the bytes depend only on the drawing."""
+    fig.savefig(path, dpi=120, metadata={"Software": None})

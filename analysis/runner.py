@@ -1,0 +1,262 @@
+"""Seeded replications of one computation, serial or in parallel, recorded row by row in a CSV.
+
+Why: Monte Carlo estimates need many independent runs. Each replication is a pure function of its
+seed, so the rows do not depend on how the runs were scheduled (serially, in local processes, or --
+later -- on a Dask cluster): only ``wall_time_s`` differs. Rows are appended to the CSV as they
+finish, so an interrupted batch resumes without redoing finished replications, and one failing
+replication is recorded in its ``error`` cell instead of stopping the batch (as desmod does).
+
+The file holds the columns ``replication, seed, <metrics...>, wall_time_s, error``; floats are
+written with ``repr`` (shortest exact round trip), missing values as empty cells. A sidecar
+``<name>.json`` holds the caller's ``config`` (e.g. a digest of the mission) so that a resume never
+mixes rows made from a different configuration.
+
+Dask hook: :func:`run_replications` accepts any :class:`concurrent.futures.Executor`. A Dask cluster
+will plug in as ``distributed.Client(address).get_executor()``; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import io
+import json
+import math
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from tqdm import tqdm
+
+ReplicationFn = Callable[[int], Mapping[str, float]]
+"""A replication: seed -> metric name -> value. Must be picklable (module level) for processes."""
+
+Row = dict[str, Any]
+
+
+class RunnerError(ValueError):
+    """Unusable input to the runner, e.g. an existing runs file that does not match this batch.
+    Its str is one line, starting with the offending file."""
+
+
+def columns(metrics: Sequence[str]) -> list[str]:
+    """The CSV header for these metric names."""
+    return ["replication", "seed", *metrics, "wall_time_s", "error"]
+
+
+def run_replications(
+    fn: ReplicationFn,
+    seeds: Sequence[int],
+    out_csv: Path,
+    metrics: Sequence[str],
+    *,
+    jobs: int = 1,
+    executor: cf.Executor | None = None,
+    config: Mapping[str, Any] | None = None,
+    progress: bool | None = True,
+) -> pd.DataFrame:
+    """Run ``fn(seeds[k])`` for every replication ``k`` and return the rows sorted by ``k``.
+
+    Serial when ``jobs == 1`` (or one replication is left) and no ``executor`` is given, else up
+    to ``jobs`` local processes (spawned, so workers start clean on every platform), or the given
+    executor (not shut down here). ``progress``: a tqdm bar on stderr; None shows it only when
+    stderr is a terminal. Successful rows already in ``out_csv`` with the same seed are kept,
+    not redone; the file is rewritten at the end with exactly one row per replication. The
+    parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
+    made with other columns or another ``config``.
+    """
+    out_csv = Path(out_csv)
+    header = columns(metrics)
+    done = load_finished(out_csv, seeds, metrics, config)
+    if config is not None:
+        _atomic_write(_config_path(out_csv), json.dumps(config, sort_keys=True, indent=2) + "\n")
+    _write_rows(out_csv, header, [done[k] for k in sorted(done)])
+    todo = [k for k in range(len(seeds)) if k not in done]
+    rows = dict(done)
+    bar = tqdm(total=len(seeds), initial=len(done), desc="replications", unit="run",
+               file=sys.stderr, disable=None if progress is None else not progress)
+    with bar, out_csv.open("a", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+
+        def record(row: Row) -> None:
+            rows[row["replication"]] = row
+            writer.writerow([_format(row[c]) for c in header])
+            fh.flush()
+            bar.update(1)
+
+        if executor is None and min(jobs, len(todo)) <= 1:
+            for k in todo:
+                record(_row(k, seeds[k], metrics, *_timed_call(fn, seeds[k])))
+        elif executor is not None:
+            _run_parallel(executor, fn, seeds, todo, metrics, record)
+        else:
+            context = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
+                                        mp_context=context) as pool:
+                _run_parallel(pool, fn, seeds, todo, metrics, record)
+    final = [rows[k] for k in range(len(seeds))]
+    _write_rows(out_csv, header, final)
+    frame = pd.DataFrame(final, columns=header)
+    frame[list(metrics) + ["wall_time_s"]] = frame[list(metrics) + ["wall_time_s"]].astype(float)
+    return frame
+
+
+def load_finished(
+    out_csv: Path,
+    seeds: Sequence[int],
+    metrics: Sequence[str],
+    config: Mapping[str, Any] | None = None,
+) -> dict[int, Row]:
+    """Successful rows of an existing ``out_csv`` that this batch can keep, by replication index.
+
+    A row is kept if its index is in range, its seed equals ``seeds[index]`` and its ``error`` is
+    empty. A trailing line without a newline (a write cut short) is ignored. Raises
+    :class:`RunnerError` on a header or ``config`` mismatch.
+    """
+    out_csv = Path(out_csv)
+    if not out_csv.exists():
+        return {}
+    header = columns(metrics)
+    try:
+        text = out_csv.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RunnerError(f"{out_csv}: cannot read: {exc}") from None
+    if config is not None:
+        _check_config(out_csv, config)
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.reader(text.splitlines())
+    found = next(reader, None)
+    if found is None:
+        return {}
+    if found != header:
+        raise RunnerError(f"{out_csv}: has columns {','.join(found)}, expected {','.join(header)}"
+                          "; use another output folder")
+    done: dict[int, Row] = {}
+    for cells in reader:
+        row = _parse(header, metrics, cells)
+        if row is None or row["error"]:
+            continue
+        k = row["replication"]
+        if 0 <= k < len(seeds) and row["seed"] == seeds[k] and k not in done:
+            done[k] = row
+    return done
+
+
+def _timed_call(fn: ReplicationFn, seed: int) -> tuple[Mapping[str, float] | None, float, str]:
+    """Call ``fn(seed)``; return (values, wall time in s, error). Runs inside workers."""
+    start = time.perf_counter()
+    try:
+        values, error = fn(seed), ""
+    except Exception as exc:  # noqa: BLE001 -- one failed replication must not stop the batch
+        values, error = None, _describe(exc)
+    return values, time.perf_counter() - start, error
+
+
+def _run_parallel(
+    executor: cf.Executor,
+    fn: ReplicationFn,
+    seeds: Sequence[int],
+    todo: Sequence[int],
+    metrics: Sequence[str],
+    record: Callable[[Row], None],
+) -> None:
+    """Submit the replications in ``todo`` and record each as it completes."""
+    futures = {executor.submit(_timed_call, fn, seeds[k]): k for k in todo}
+    try:
+        for future in cf.as_completed(futures):
+            k = futures[future]
+            try:
+                outcome = future.result()
+            except Exception as exc:  # noqa: BLE001 -- a worker died or its result was lost
+                outcome = (None, math.nan, _describe(exc))
+            record(_row(k, seeds[k], metrics, *outcome))
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        raise
+
+
+def _row(k: int, seed: int, metrics: Sequence[str], values: Mapping[str, float] | None,
+         wall: float, error: str) -> Row:
+    """One record; a result missing a metric (or not a number) becomes an error row."""
+    row: Row = {"replication": k, "seed": seed, "wall_time_s": wall, "error": error}
+    numbers: dict[str, float | None] = dict.fromkeys(metrics)
+    if values is not None and not error:
+        try:
+            numbers = {m: float(values[m]) for m in metrics}
+        except (KeyError, TypeError, ValueError) as exc:
+            row["error"] = _describe(exc)
+    return row | numbers
+
+
+def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) -> Row | None:
+    """A row read back from the CSV, or None if it is malformed."""
+    if len(cells) != len(header):
+        return None
+    raw = dict(zip(header, cells))
+    try:
+        row: Row = {"replication": int(raw["replication"]), "seed": int(raw["seed"])}
+        for name in [*metrics, "wall_time_s"]:
+            row[name] = float(raw[name]) if raw[name] else None
+    except ValueError:
+        return None
+    row["error"] = raw["error"]
+    return row
+
+
+def _format(value: Any) -> str:
+    """Exact, deterministic cell text: floats by repr, missing values empty."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _describe(exc: BaseException) -> str:
+    """``Type: message`` on one line."""
+    return " ".join(f"{type(exc).__name__}: {exc}".split())
+
+
+def _write_rows(path: Path, header: Sequence[str], rows: Sequence[Row]) -> None:
+    """Replace ``path`` by a CSV of ``rows``, atomically."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows([_format(row[c]) for c in header] for row in rows)
+    _atomic_write(path, buf.getvalue())
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _config_path(out_csv: Path) -> Path:
+    return out_csv.with_suffix(".json")
+
+
+def _check_config(out_csv: Path, config: Mapping[str, Any]) -> None:
+    """Refuse to resume from rows made with another configuration."""
+    path = _config_path(out_csv)
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        stored = None
+    if stored != json.loads(json.dumps(config)):
+        raise RunnerError(f"{out_csv}: was made with another configuration (see {path.name}, "
+                          "mission, engine, dt); use another output folder or delete it")

@@ -1,0 +1,289 @@
+"""The ``edmas`` command line: one-line errors with exit status 2 and nothing written for bad
+input, deterministic outputs, and the registered experiments."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from analysis import experiments
+from analysis.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = """\
+name = "tiny"
+kind = "harvesting"
+horizon = 12.0
+space = [[0.0, 10.0], [0.0, 10.0]]
+seed = 7
+
+[base]
+position = [5.0, 5.0]
+range = 0.5
+
+[[targets]]
+position = [8.0, 7.0]
+range = 0.5
+collect_rate = 20.0
+arrival = { kind = "constant", rate = 0.5 }
+
+[[agents]]
+speed = 1.0
+deliver_rate = 100.0
+motion = { kind = "waypoints", points = [[5.0, 5.0], [8.0, 7.0]], loop = true }
+"""
+
+RANDOM = TINY.replace('{ kind = "constant", rate = 0.5 }',
+                      '{ kind = "poisson", rate = 2.0, size = 0.25 }')
+"""TINY with Poisson packet arrivals, so that the seed matters."""
+
+BAD_MISSIONS = {
+    "missing-horizon": (TINY.replace("horizon = 12.0\n", ""), "horizon"),
+    "negative-collect-rate": (TINY.replace("collect_rate = 20.0", "collect_rate = -1.0"),
+                              "targets[0].collect_rate"),
+    "malformed-toml": (TINY.replace("horizon = 12.0", "horizon = = 12.0"), "invalid TOML"),
+    "unknown-kind": (TINY.replace('kind = "harvesting"', 'kind = "surveillance"'), "kind"),
+    "unknown-arrival-kind": (TINY.replace('"constant"', '"bursty"'), "targets[0].arrival.kind"),
+}
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+@pytest.fixture
+def random_mission(tmp_path: Path) -> Path:
+    path = tmp_path / "random.toml"
+    path.write_text(RANDOM)
+    return path
+
+
+def one_error_line(capsys, *needles: str) -> str:
+    """The single stderr line of a user error, checked to name each of ``needles``."""
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("edmas: error: "), err
+    for needle in needles:
+        assert needle in lines[0], err
+    return lines[0]
+
+
+@pytest.mark.parametrize("case", sorted(BAD_MISSIONS))
+@pytest.mark.parametrize("command", ["simulate", "run"])
+def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, case, command):
+    text, field = BAD_MISSIONS[case]
+    mission = tmp_path / f"{case}.toml"
+    mission.write_text(text)
+    out = tmp_path / "new" / "out"
+    extra = ["--replications", "2", "--jobs", "1"] if command == "run" else []
+    assert main([command, str(mission), "--out", str(out), *extra]) == 2
+    one_error_line(capsys, field)
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["simulate", "{m}", "--out", "{o}", "--engine", "time"], "--dt"),
+    (["simulate", "{m}", "--out", "{o}", "--engine", "time", "--dt", "0"], "--dt"),
+    (["simulate", "{m}", "--out", "{o}", "--dt", "0.1"], "--dt"),
+    (["simulate", "{m}", "--out", "{o}", "--seed", "-1"], "--seed"),
+    (["simulate", "{m}", "--out", "{o}", "--engine", "warp"], "--engine"),
+    (["simulate", "{m}", "--out", "{o}", "--frobnicate"], "--frobnicate"),
+    (["simulate", "{m}"], "--out"),
+    (["simulate", "{d}/missing.toml", "--out", "{o}"], "missing.toml"),
+    (["run", "{m}", "--out", "{o}", "--replications", "-3"], "--replications"),
+    (["run", "{m}", "--out", "{o}", "--replications", "x"], "--replications"),
+    (["run", "{m}", "--out", "{o}", "--replications", "2", "--jobs", "0"], "--jobs"),
+    (["run", "{m}", "--out", "{o}"], "--replications"),
+    (["reproduce", "no-such-experiment", "--out", "{o}"], "case-i, case-ii, case-iii"),
+    (["frobnicate"], "COMMAND"),
+    ([], "COMMAND"),
+])
+def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, tiny, args, field):
+    out = tmp_path / "new" / "out"
+    argv = [a.format(m=tiny, o=out, d=tmp_path) for a in args]
+    assert main(argv) == 2
+    one_error_line(capsys, field)
+    assert not (tmp_path / "new").exists()
+
+
+def test_out_must_not_be_a_file(tmp_path, capsys, tiny):
+    (tmp_path / "taken").write_text("")
+    assert main(["simulate", str(tiny), "--out", str(tmp_path / "taken")]) == 2
+    one_error_line(capsys, "--out")
+    assert main(["simulate", str(tiny), "--out", str(tmp_path / "taken" / "sub")]) == 2
+    one_error_line(capsys, "--out")
+
+
+def test_reproduce_checks_example_files_before_writing(tmp_path, capsys, monkeypatch):
+    def never(out_dir, quick):
+        raise AssertionError("must not run")
+
+    monkeypatch.setitem(experiments._REGISTRY, "needs-missing",
+                        experiments.Experiment("needs-missing", "t", never, ("no-such.toml",)))
+    assert main(["reproduce", "needs-missing", "--out", str(tmp_path / "new" / "results")]) == 2
+    one_error_line(capsys, "examples/no-such.toml")
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_failing_experiment_leaves_nothing_behind(tmp_path, monkeypatch):
+    def broken(out_dir, quick):
+        (out_dir / "half.png").write_bytes(b"")
+        raise RuntimeError("bug")
+
+    monkeypatch.setitem(experiments._REGISTRY, "broken",
+                        experiments.Experiment("broken", "t", broken))
+    with pytest.raises(RuntimeError, match="bug"):  # a bug, not bad input: it propagates
+        main(["reproduce", "broken", "--out", str(tmp_path / "new" / "results")])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_list_names_the_cases(capsys):
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines]
+    assert names[:3] == ["case-i", "case-ii", "case-iii"]
+    assert all(len(line.split(maxsplit=1)) == 2 for line in lines)
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("edmas ")
+
+
+# --- with the simulator -------------------------------------------------------------------------
+
+FILES = ["events.csv", "summary.json", "trajectories.png", "queues.png"]
+
+
+def simulate_into(tiny: Path, out: Path, *extra: str) -> None:
+    assert main(["simulate", str(tiny), "--out", str(out), *extra]) == 0
+
+
+def test_simulate_writes_four_deterministic_files(tmp_path, random_mission):
+    simulate_into(random_mission, tmp_path / "a" / "deep")
+    simulate_into(random_mission, tmp_path / "b")
+    a, b = tmp_path / "a" / "deep", tmp_path / "b"
+    assert sorted(p.name for p in a.iterdir()) == sorted(FILES)
+    assert (a / "events.csv").read_bytes() == (b / "events.csv").read_bytes()
+    assert (a / "trajectories.png").read_bytes() == (b / "trajectories.png").read_bytes()
+    assert (a / "queues.png").read_bytes() == (b / "queues.png").read_bytes()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    sa.pop("wall_time_s"), sb.pop("wall_time_s")
+    assert sa == sb
+    assert sa["seed"] == 7  # the mission's seed is the default
+
+
+def test_simulate_file_formats(tmp_path, tiny):
+    out = tmp_path / "out"
+    simulate_into(tiny, out, "--seed", "3")
+    with open(out / "events.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0])[:5] == ["time", "kind", "target", "agent", "exogenous"]
+    assert {row["exogenous"] for row in rows} <= {"true", "false"}
+    assert all(row["target"] == "" or row["target"].isdigit() for row in rows)
+    times = [float(row["time"]) for row in rows]
+    assert times == sorted(times)
+    text = (out / "summary.json").read_text()
+    summary = json.loads(text)
+    assert text == json.dumps(summary, sort_keys=True, indent=2) + "\n"
+    assert summary["seed"] == 3
+    assert {"J", "J1", "J2", "J3", "J4", "Jf", "event_counts"} <= set(summary)
+
+
+def test_simulate_keeps_other_files_in_an_existing_folder(tmp_path, tiny):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    simulate_into(tiny, out)
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES + ["notes.txt"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "tiny.toml"]  # no staging left
+
+
+def test_simulate_time_engine(tmp_path, tiny):
+    simulate_into(tiny, tmp_path / "out", "--engine", "time", "--dt", "0.01")
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["engine"] == "time"
+
+
+def runs_without_wall_time(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        row.pop("wall_time_s")
+    return rows
+
+
+def test_run_serial_and_two_jobs_give_identical_rows(tmp_path, random_mission, capsys):
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs{jobs}"
+        assert main(["run", str(random_mission), "--replications", "4", "--jobs", jobs,
+                     "--out", str(out), "--seed", "10"]) == 0
+    serial = runs_without_wall_time(tmp_path / "jobs1" / "runs.csv")
+    assert serial == runs_without_wall_time(tmp_path / "jobs2" / "runs.csv")
+    assert [r["replication"] for r in serial] == ["0", "1", "2", "3"]
+    assert [r["seed"] for r in serial] == ["10", "11", "12", "13"]
+    assert all(r["error"] == "" for r in serial)
+    assert len({r["J"] for r in serial}) == 4  # the seeds matter
+    with open(tmp_path / "jobs1" / "runs.csv", newline="") as fh:
+        assert next(csv.reader(fh)) == ["replication", "seed", "J", "J1", "J2", "J3", "J4", "Jf",
+                                        "wall_time_s", "error"]
+
+
+def test_run_resumes_and_refuses_another_mission(tmp_path, tiny, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(tiny), "--replications", "2", "--jobs", "1", "--out", str(out)]) == 0
+    before = (out / "runs.csv").read_text().splitlines()
+    assert main(["run", str(tiny), "--replications", "3", "--jobs", "1", "--out", str(out)]) == 0
+    after = (out / "runs.csv").read_text().splitlines()
+    assert after[:3] == before  # finished rows kept verbatim, wall time included
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.replace("horizon = 12.0", "horizon = 13.0"))
+    capsys.readouterr()
+    assert main(["run", str(other), "--replications", "3", "--jobs", "1", "--out", str(out)]) == 2
+    one_error_line(capsys, "runs.csv")
+    assert (out / "runs.csv").read_text().splitlines() == after
+
+
+def test_reproduce_one_case(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # the examples are found in the source tree
+    out = tmp_path / "results"
+    assert main(["reproduce", "case-i", "--out", str(out), "--quick"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"case-i.csv", "case-i.md", "report.md", "case-i-trajectories.png",
+            "case-i-queues.png"} <= names
+    with open(out / "case-i.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert list(table[0]) == ["quantity", "edmas", "thesis_tpbvp", "thesis_elliptical",
+                              "thesis_fourier"]
+    assert table[0]["quantity"] == "J" and table[0]["thesis_fourier"] == "0.202"
+    report = (out / "report.md").read_text()
+    for name in ("case-i.md", "case-i.csv", "case-i-trajectories.png", "case-i-queues.png"):
+        assert f"]({name})" in report
+    assert "not expected to match" in (out / "case-i.md").read_text()
+
+
+# --- the installed console script ---------------------------------------------------------------
+
+
+@pytest.mark.skipif(shutil.which("edmas") is None, reason="the edmas script is not installed")
+def test_console_script(tmp_path):
+    listed = subprocess.run(["edmas", "list"], capture_output=True, text=True, check=True)
+    assert "case-ii" in listed.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BAD_MISSIONS["missing-horizon"][0])
+    failed = subprocess.run(["edmas", "simulate", str(bad), "--out", str(tmp_path / "out")],
+                            capture_output=True, text=True, check=False)
+    assert failed.returncode == 2
+    assert failed.stderr.splitlines() == [failed.stderr.strip()]
+    assert "horizon" in failed.stderr
+    assert not (tmp_path / "out").exists()

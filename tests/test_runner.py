@@ -1,0 +1,135 @@
+"""The replication runner: deterministic rows whatever the scheduling, failures recorded per
+replication, rows appended as they finish, and resume without redoing finished work."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from analysis.runner import RunnerError, columns, load_finished, run_replications
+
+METRICS = ("J", "J1", "J2")
+
+
+def toy(seed: int) -> dict[str, float]:
+    """A picklable replication: seeded random metrics; seeds ending in 3 fail."""
+    if seed % 10 == 3:
+        raise ValueError(f"bad seed {seed}")
+    values = np.random.default_rng(seed).random(len(METRICS))
+    return dict(zip(METRICS, map(float, values)))
+
+
+def without_wall_time(path) -> list[list[str]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    k = rows[0].index("wall_time_s")
+    return [row[:k] + row[k + 1:] for row in rows]
+
+
+def test_serial_and_processes_give_identical_rows(tmp_path):
+    seeds = list(range(100, 108))
+    serial = run_replications(toy, seeds, tmp_path / "serial.csv", METRICS, jobs=1, progress=False)
+    parallel = run_replications(toy, seeds, tmp_path / "parallel.csv", METRICS, jobs=2,
+                                progress=False)
+    assert without_wall_time(tmp_path / "serial.csv") == without_wall_time(
+        tmp_path / "parallel.csv")
+    assert list(serial["replication"]) == list(range(8))
+    assert list(serial["seed"]) == seeds
+    assert serial.drop(columns="wall_time_s").equals(parallel.drop(columns="wall_time_s"))
+
+
+def test_any_executor_gives_the_same_rows(tmp_path):
+    seeds = list(range(5))
+    run_replications(toy, seeds, tmp_path / "serial.csv", METRICS, progress=False)
+    with cf.ThreadPoolExecutor(max_workers=3) as pool:
+        run_replications(toy, seeds, tmp_path / "pool.csv", METRICS, executor=pool, progress=False)
+    assert without_wall_time(tmp_path / "serial.csv") == without_wall_time(tmp_path / "pool.csv")
+
+
+def test_floats_are_written_exactly(tmp_path):
+    rows = run_replications(toy, [0], tmp_path / "runs.csv", METRICS, progress=False)
+    with open(tmp_path / "runs.csv", newline="") as fh:
+        record = next(csv.DictReader(fh))
+    assert float(record["J"]) == toy(0)["J"] == rows["J"][0]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_failing_replication_is_recorded_and_the_run_continues(tmp_path, jobs):
+    rows = run_replications(toy, [1, 2, 3, 4], tmp_path / "runs.csv", METRICS, jobs=jobs,
+                            progress=False)
+    assert list(rows["error"]) == ["", "", "ValueError: bad seed 3", ""]
+    assert rows.loc[2, METRICS].isna().all()
+    assert rows.drop(index=2)[list(METRICS)].notna().all().all()
+
+
+def test_a_result_missing_a_metric_is_an_error_row(tmp_path):
+    rows = run_replications(lambda seed: {"J": 1.0}, [0], tmp_path / "runs.csv", METRICS,
+                            progress=False)
+    assert rows["error"][0] == "KeyError: 'J1'"
+    assert rows[list(METRICS)].isna().all().all()
+
+
+def test_rows_are_appended_as_they_finish(tmp_path):
+    out = tmp_path / "runs.csv"
+    seen = []
+
+    def fn(seed: int) -> dict[str, float]:
+        with open(out, newline="") as fh:
+            seen.append(len(list(csv.reader(fh))) - 1)
+        return toy(seed)
+
+    run_replications(fn, [0, 1, 2], out, METRICS, progress=False)
+    assert seen == [0, 1, 2]
+
+
+def test_resume_skips_finished_rows_and_redoes_failed_ones(tmp_path):
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0, 1, 2, 3], out, METRICS, progress=False)
+    first = without_wall_time(out)
+    calls = []
+
+    def counting(seed: int) -> dict[str, float]:
+        calls.append(seed)
+        return toy(seed)
+
+    rows = run_replications(counting, [0, 1, 2, 3, 4, 5], out, METRICS, progress=False)
+    assert calls == [3, 4, 5]  # 3 failed before, 4 and 5 are new
+    assert without_wall_time(out)[:5] == first[:5]
+    assert list(rows["replication"]) == list(range(6))
+
+
+def test_resume_redoes_rows_whose_seed_changed(tmp_path):
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0, 1], out, METRICS, progress=False)
+    calls = []
+    run_replications(lambda s: calls.append(s) or toy(s), [0, 11], out, METRICS, progress=False)
+    assert calls == [11]
+
+
+def test_resume_ignores_a_cut_off_last_line(tmp_path):
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0, 1], out, METRICS, progress=False)
+    text = out.read_text()
+    out.write_text(text[:-5])  # the write of row 1 was interrupted
+    assert sorted(load_finished(out, [0, 1], METRICS)) == [0]
+
+
+def test_resume_refuses_other_columns_or_config(tmp_path):
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0], out, METRICS, config={"mission": "a"}, progress=False)
+    assert json.loads((tmp_path / "runs.json").read_text()) == {"mission": "a"}
+    with pytest.raises(RunnerError, match="another configuration"):
+        load_finished(out, [0], METRICS, {"mission": "b"})
+    with pytest.raises(RunnerError, match="columns"):
+        load_finished(out, [0], ("J",), {"mission": "a"})
+    assert sorted(load_finished(out, [0], METRICS, {"mission": "a"})) == [0]
+
+
+def test_header(tmp_path):
+    run_replications(toy, [], tmp_path / "runs.csv", METRICS, progress=False)
+    assert (tmp_path / "runs.csv").read_text() == ",".join(columns(METRICS)) + "\n"
+    assert columns(METRICS) == ["replication", "seed", "J", "J1", "J2", "wall_time_s", "error"]
