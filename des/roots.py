@@ -66,6 +66,7 @@ def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7)
         dg = (e @ (1j * k * coef)).real
         step = np.where(dg != 0.0, g / np.where(dg != 0.0, dg, 1.0), 0.0)
         theta = np.mod(theta - step, 2.0 * np.pi)
+    theta = np.where(theta >= 2.0 * np.pi, 0.0, theta)  # mod of a tiny negative angle rounds up to 2 pi
     return np.sort(theta) * period / (2.0 * np.pi)
 
 
