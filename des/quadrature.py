@@ -55,6 +55,7 @@ def integrate(f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_pan
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
     """The integrals of ``f`` from ``a`` to each of the ``ts`` (any order, all >= a).
 
+    ``f`` maps n times to an array of shape (n, ...); the result has shape (len(ts), ...).
     One Gauss-Legendre rule per gap between consecutive sorted points, then a running sum, so
     the cost is linear in ``len(ts)``.
     """
@@ -65,7 +66,9 @@ def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, 
     half = 0.5 * np.diff(pts)
     mid = 0.5 * (pts[:-1] + pts[1:])
     nodes_ = mid[:, None] + half[:, None] * x[None, :]
-    pieces = (f(nodes_.ravel()).reshape(nodes_.shape) * w[None, :]).sum(axis=1) * half
-    out = np.empty_like(ts)
-    out[order_idx] = np.cumsum(pieces)
+    values = f(nodes_.ravel())
+    values = values.reshape(nodes_.shape + values.shape[1:])
+    pieces = np.einsum("gk...,k->g...", values, w) * half.reshape((-1,) + (1,) * (values.ndim - 2))
+    out = np.empty((ts.size,) + pieces.shape[1:])
+    out[order_idx] = np.cumsum(pieces, axis=0)
     return out

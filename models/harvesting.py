@@ -29,7 +29,8 @@ conservation law X + Z + Y = X(0) + arrivals holds to rounding.
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -48,6 +49,33 @@ KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
 """Order of simultaneous events: leaving before emptying before entering (then target, agent)."""
 
 QUAD_PANEL = 0.25  # longest Gauss-Legendre panel for the objective, in time units
+
+
+@dataclass(frozen=True)
+class Mode:
+    """The discrete state between two events: who collects from whom, which queues are held
+    at 0, who delivers. With the positions it fixes every flow of (4.5)-(4.9)."""
+
+    connected: np.ndarray  # (M,) agent collecting from target i, -1 for none
+    empty: np.ndarray  # (M,) X_i held at 0
+    at_base: np.ndarray  # (N,) agent j in the base's range
+    z_positive: np.ndarray  # (M, N) Z_ij > 0 (delivered while at the base)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One mode's stretch of a sample path, as integrated by :meth:`HarvestingSystem.advance`:
+    Gauss-Legendre ``nodes`` and ``weights`` on [start, end], the state at the nodes and at
+    ``end`` (last column), and the mode that held throughout."""
+
+    start: float
+    end: float
+    nodes: np.ndarray
+    weights: np.ndarray
+    X: np.ndarray  # (M, n + 1)
+    Z: np.ndarray  # (M, N, n + 1)
+    Y: np.ndarray  # (M, n + 1)
+    mode: Mode
 
 
 def rank(event: Event) -> int:
@@ -84,6 +112,19 @@ class HarvestingView:
         """Agent connected to each target (-1: none)."""
         return tuple(int(c) for c in self._s.connected)
 
+    @property
+    def mode(self) -> Mode:
+        return self._s.mode()
+
+    def rates(self, mode: Mode | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Instantaneous flows (X', Z', Y') now, under ``mode`` (default: the current one)."""
+        return self._s.rates(self._s.time, self._s.mode() if mode is None else mode)
+
+    def on_segment(self, callback: Callable[[Segment], None]) -> None:
+        """Have ``callback`` receive every integrated :class:`Segment` (e.g. an estimator that
+        integrates along the path); it only reads."""
+        self._s.segment_listeners.append(callback)
+
     def positions(self) -> np.ndarray:
         return self._s.positions(np.array([self._s.time]))[:, 0, :]
 
@@ -118,6 +159,7 @@ class HarvestingSystem:
         self._packets = [i for i, arr in enumerate(self.arrivals) if isinstance(arr, PoissonArrivals)]
         self.objective = Objective(spec)
         self.view = HarvestingView(self)
+        self.segment_listeners: list[Callable[[Segment], None]] = []
 
         self.time = 0.0
         self.X = np.array([t.initial for t in spec.targets], dtype=float)
@@ -190,6 +232,28 @@ class HarvestingSystem:
         k = np.searchsorted(leaving, self.time, side="right")
         return float(leaving[k]) if k < leaving.size else self.T
 
+    def mode(self) -> Mode:
+        return Mode(self.connected.copy(), self.empty.copy(), self.at_base.copy(), self.z_positive.copy())
+
+    def rates(self, t: float, mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """X' (M,), Z' (M, N), Y' (M,) at time t under ``mode``: the right-hand sides of (4.5),
+        (4.7), (4.9) (smooth inflow only; packets are jumps)."""
+        sigma = np.array([float(arr.rate(t)) for arr in self.arrivals])
+        dX, dZ, dY = sigma.copy(), np.zeros((self.M, self.N)), np.zeros(self.M)
+        for i in np.flatnonzero(mode.connected >= 0):
+            c = mode.connected[i]
+            collect = sigma[i] if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
+            dX[i] -= collect
+            dZ[i, c] += collect
+        if self.delivers:
+            for j in np.flatnonzero(mode.at_base):
+                d = float(np.linalg.norm(self.motions[j].position(t) - self.wB))
+                out = self.beta[j] * max(0.0, 1.0 - d / self.rB[j])
+                rows = np.flatnonzero(mode.z_positive[:, j])
+                dZ[rows, j] -= out
+                dY[rows] += out
+        return dX, dZ, dY
+
     # ------------------------------------------------------------------ lazy state
     def values(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """X (M, n), Z (M, N, n), Y (M, n) at times ``ts`` >= now within the current mode."""
@@ -232,6 +296,10 @@ class HarvestingSystem:
         X, Z, Y = self.values(ts)
         f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], self.positions(nodes))
         self.integrals += f @ weights
+        if self.segment_listeners:
+            segment = Segment(self.time, t, nodes, weights, X, Z, Y, self.mode())
+            for callback in self.segment_listeners:
+                callback(segment)
         self.X, self.Z, self.Y = X[:, -1], Z[:, :, -1], Y[:, -1]
         self.z_positive |= self.Z > 0.0
         self.time = t

@@ -213,6 +213,17 @@ class CurveShape(ABC):
     def curvature_vector(self, rho: np.ndarray) -> np.ndarray:
         """d^2x/drho^2."""
 
+    parameters: tuple[str, ...]
+    """Names of the entries of Theta_j, in the order of the gradient arrays."""
+
+    @abstractmethod
+    def point_gradient(self, rho: np.ndarray) -> np.ndarray:
+        """dx/dTheta at fixed rho, shape rho.shape + (2, P)."""
+
+    @abstractmethod
+    def tangent_gradient(self, rho: np.ndarray) -> np.ndarray:
+        """d(dx/drho)/dTheta at fixed rho, shape rho.shape + (2, P)."""
+
 
 class Ellipse(CurveShape):
     """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
@@ -238,6 +249,31 @@ class Ellipse(CurveShape):
 
     def curvature_vector(self, rho):
         return self.center - self.point(rho)
+
+    parameters = ("A", "B", "a", "b", "phi")
+
+    def _local_gradient(self, c: np.ndarray, s: np.ndarray, local: np.ndarray) -> np.ndarray:
+        """Columns [d/dA, d/dB, d/da, d/db, d/dphi] given the a- and b-parts of the local
+        vector (c, s) and the full local vector (for the rotation derivative)."""
+        R, dR = self.R, np.array([[-self.R[1, 0], -self.R[0, 0]], [self.R[0, 0], -self.R[1, 0]]])
+        zero = np.zeros_like(c)
+        cols = [
+            np.stack((np.ones_like(c), zero), axis=-1) if local is None else np.zeros(c.shape + (2,)),
+            np.stack((zero, np.ones_like(c)), axis=-1) if local is None else np.zeros(c.shape + (2,)),
+            np.stack((c, zero), axis=-1) @ R.T,
+            np.stack((zero, s), axis=-1) @ R.T,
+            (local if local is not None else np.stack((self.a * c, self.b * s), axis=-1)) @ dR.T,
+        ]
+        return np.stack(cols, axis=-1)
+
+    def point_gradient(self, rho):
+        rho = np.asarray(rho, float)
+        return self._local_gradient(np.cos(rho), np.sin(rho), None)
+
+    def tangent_gradient(self, rho):
+        rho = np.asarray(rho, float)
+        local = np.stack((-self.a * np.sin(rho), self.b * np.cos(rho)), axis=-1)
+        return self._local_gradient(-np.sin(rho), np.cos(rho), local)
 
 
 class FourierCurve(CurveShape):
@@ -275,6 +311,37 @@ class FourierCurve(CurveShape):
         kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
         return np.stack((-np.sin(ax) @ (self.a * kx**2), -np.sin(ay) @ (self.b * ky**2)), axis=-1)
 
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """Theta_j of (4.76) without the frequencies (held fixed: they set the curve's closure)
+        and without a_0, b_0 (fixed by the anchor (4.75))."""
+        return (
+            tuple(f"a[{n}]" for n in range(self.a.size)) + tuple(f"b[{n}]" for n in range(self.b.size))
+            + tuple(f"phase_x[{n}]" for n in range(self.a.size)) + tuple(f"phase_y[{n}]" for n in range(self.b.size))
+        )
+
+    def _gradient(self, rho, tangent: bool) -> np.ndarray:
+        ax, ay = self._args(rho)
+        kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+        if tangent:  # d/dTheta of sum a_n k_n cos(k_n rho + phase_n)
+            da_x, da_y = kx * np.cos(ax), ky * np.cos(ay)
+            dp_x, dp_y = -self.a * kx * np.sin(ax), -self.b * ky * np.sin(ay)
+        else:  # d/dTheta of a_0 + sum a_n sin(...), with a_0 from (4.75)
+            da_x, da_y = np.sin(ax) - np.sin(self.phx), np.sin(ay) - np.sin(self.phy)
+            dp_x = self.a * (np.cos(ax) - np.cos(self.phx))
+            dp_y = self.b * (np.cos(ay) - np.cos(self.phy))
+        shape = da_x.shape[:-1]
+        zx, zy = np.zeros(shape + (self.b.size,)), np.zeros(shape + (self.a.size,))
+        gx = np.concatenate((da_x, zx, dp_x, zx), axis=-1)
+        gy = np.concatenate((zy, da_y, zy, dp_y), axis=-1)
+        return np.stack((gx, gy), axis=-2)
+
+    def point_gradient(self, rho):
+        return self._gradient(rho, tangent=False)
+
+    def tangent_gradient(self, rho):
+        return self._gradient(rho, tangent=True)
+
 
 class CurveMotion(Motion):
     """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
@@ -296,6 +363,42 @@ class CurveMotion(Motion):
         if not self.length > 0.0:
             raise ValueError("motion: the curve has zero length")
         self.lap_time = self.length / self.speed
+
+    def _arc_gradient(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """dS/dTheta of the arc length between lo and hi: int x_rho . d(x_rho)/dTheta / |x_rho|."""
+        x, w = quadrature._reference(quadrature.ORDER)
+        half = 0.5 * (hi - lo)
+        nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
+        t = self.shape.tangent(nodes)
+        dt = self.shape.tangent_gradient(nodes)
+        integrand = np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True), dt)
+        return np.einsum("...np,n->...p", integrand, w) * half[..., None]
+
+    @cached_property
+    def _dS(self) -> np.ndarray:
+        """dS/dTheta at the cell edges of the arc-length table, shape (cells + 1, P)."""
+        pieces = self._arc_gradient(self._edges[:-1], self._edges[1:])
+        return np.vstack((np.zeros(pieces.shape[1]), np.cumsum(pieces, axis=0)))
+
+    def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
+        """ds_j(t)/dTheta_j, shape (n, 2, P).
+
+        The phase solves rho-dot = v / |x_rho| (4.71), (4.77), i.e. v t = lap * L(Theta) +
+        S(rho; Theta) with S the arc length, so drho/dTheta = -(lap dL/dTheta + dS/dTheta) /
+        |x_rho| and ds/dTheta = dx/dTheta + x_rho drho/dTheta. ``exact=False`` is the thesis's
+        (A.31): rho held fixed, ds/dTheta = dx/dTheta.
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        rho = self.rho(t)
+        grad = self.shape.point_gradient(rho)
+        if not exact:
+            return grad
+        lap = np.floor(self.speed * t / self.length)
+        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
+        dS = self._dS[k] + self._arc_gradient(self._edges[k], rho) + lap[:, None] * self._dS[-1]
+        tangent = self.shape.tangent(rho)
+        drho = -dS / np.linalg.norm(tangent, axis=-1)[:, None]
+        return grad + tangent[:, :, None] * drho[:, None, :]
 
     def _arc(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Arc length between rho = lo and rho = hi (same cell), Gauss-Legendre."""

@@ -9,7 +9,7 @@ target a SimPy process (:mod:`des.kernel`), runs to the horizon and returns a
 from __future__ import annotations
 
 import time as wallclock
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +35,7 @@ class RunResult:
     samples: pd.DataFrame
     paths: list[np.ndarray]
     system: HarvestingSystem
+    attached: list[Listener]
 
 
 class _AgentProcess:
@@ -74,12 +75,15 @@ def simulate(
     dt: float | None = None,
     seed: int | None = None,
     listeners: Iterable[Listener] = (),
+    attach: Iterable[Callable[[HarvestingSystem], Listener]] = (),
     plot_samples: int = PLOT_SAMPLES,
 ) -> RunResult:
     """Simulate ``mission`` over [0, T] and score it.
 
     ``seed`` defaults to the mission's own seed, else 0. ``listeners`` are subscribed to the
-    event bus (event engine only) in the given order, after the trace. ``plot_samples`` is the
+    event bus (event engine only) in the given order, after the trace; ``attach`` are factories
+    of listeners that need the system itself (an estimator), subscribed after them and returned
+    in ``RunResult.attached``. ``plot_samples`` is the
     number of state samples kept for plots (0: none, e.g. when timing the engine).
     """
     if engine not in ("event", "time"):
@@ -95,6 +99,9 @@ def simulate(
         sim = Simulation(mission.horizon, system.apply, system.view, rank)
         for listener in listeners:
             sim.bus.subscribe(listener)
+        attached = [factory(system) for factory in attach]
+        for listener in attached:
+            sim.bus.subscribe(listener)
         for j in range(mission.N):
             sim.add(("agent", j), _AgentProcess(system, j))
         for i in range(mission.M):
@@ -105,6 +112,9 @@ def simulate(
         system.finish()
         trace = sim.trace
     else:
+        if attach:
+            raise ValueError("attach: estimators run on the event engine only")
+        attached = []
         stride = max(1, int(round(every / dt)))
         counter = iter(range(10**12))
 
@@ -141,4 +151,4 @@ def simulate(
     grid = np.linspace(0.0, mission.horizon, max(plot_samples, 1) + 1)
     paths = [m.position(grid) for m in system.motions]
     frame = pd.DataFrame(samples, columns=["time", "X_total", "Z_total", "Y_total"])
-    return RunResult(mission, trace.to_frame(), summary, frame, paths, system)
+    return RunResult(mission, trace.to_frame(), summary, frame, paths, system, attached)

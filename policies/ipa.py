@@ -1,0 +1,240 @@
+"""Infinitesimal Perturbation Analysis of the data-harvesting objective (Section 4.3).
+
+:class:`IPAEstimator` only listens. Along one sample path it keeps the state derivatives
+X'_i, Z'_ij, Y'_i with respect to the curve parameters Theta (every agent flying an ellipse
+(4.70) or a Fourier curve (4.74) contributes its Theta_j), and accumulates the gradient of J,
+so one run yields J and dJ/dTheta together.
+
+Between events no flow depends on the state itself, so by (3.15) the derivatives integrate the
+parameter sensitivity of the flows: while agent c collects from target i,
+d/dt X'_i = -mu d p_ic / dTheta = (mu / r) grad d_ic . s'_c, and Z'_ic the opposite; while
+agent j delivers, Z'_ij and Y'_i move by (beta / r_B) grad d_Bj . s'_j. At an event every
+state jumps by (3.16), x'(tau+) = x'(tau-) + [f(tau-) - f(tau+)] tau', with tau' from (3.18)
+for the event's guard: distance guards d - r for `delta`/`base` events, X_i for `xi0` (4.40),
+Z_ij for `zeta0` (4.60), mu p - sigma for an endogenous `xi+`, and 0 for exogenous events.
+This reproduces Propositions 4.1-4.3 (e.g. X'_i(tau+) = 0 at `xi0`, and at `delta+` with a
+hand-over X'_i jumps by mu_il p_il tau').
+
+Since every state is continuous the boundary terms of (3.21) cancel and (4.39) holds:
+dJ/dTheta = (1/T) int (q dJ1 - (1 - q) dJ2 + dJ3 + dJ4) dt + dJf, integrated on the same
+Gauss-Legendre nodes as J itself (the model hands each integrated segment to the estimator).
+
+s'_j(t) is exact: the phase rho_j solves rho-dot = v / |x_rho| whose right side depends on
+Theta, so ds/dTheta includes x_rho drho/dTheta (:meth:`models.motion.CurveMotion.dposition`).
+``exact=False`` is the thesis's form (A.31), rho held fixed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from des import quadrature
+from des.events import Event
+from models.harvesting import HarvestingSystem, HarvestingView, Mode, Segment
+from models.motion import CurveMotion
+
+
+class IPAEstimator:
+    """Listener accumulating dJ/dTheta along one sample path of a harvesting system."""
+
+    def __init__(self, system: HarvestingSystem, exact: bool = True) -> None:
+        self.system = system
+        self.exact = exact
+        self.slices: list[slice | None] = []
+        size = 0
+        for motion in system.motions:
+            if isinstance(motion, CurveMotion):
+                n = len(motion.shape.parameters)
+                self.slices.append(slice(size, size + n))
+                size += n
+            else:
+                self.slices.append(None)  # waypoints carry no parameters
+        self.P = size
+        M, N = system.M, system.N
+        self.dX = np.zeros((M, size))
+        self.dZ = np.zeros((M, N, size))
+        self.dY = np.zeros((M, size))
+        self.integrals = np.zeros((4, size))  # int dJ1..dJ4 dt
+        self.mode: Mode = system.mode()
+        self._last: tuple[float, np.ndarray] = (-1.0, np.zeros(size))  # (time, tau') of the last event
+        system.view.on_segment(self._segment)
+
+    # ---------------------------------------------------------------- geometry
+    def ds(self, j: int, ts: np.ndarray) -> np.ndarray:
+        """ds_j/dTheta at times ts in the global parameter layout, shape (n, 2, P)."""
+        out = np.zeros((np.size(ts), 2, self.P))
+        sl = self.slices[j]
+        if sl is not None:
+            out[:, :, sl] = self.system.motions[j].dposition(ts, exact=self.exact)
+        return out
+
+    def _distance_gradient(self, j: int, w: np.ndarray, ts: np.ndarray) -> np.ndarray:
+        """d |s_j(t) - w| / dTheta at times ts, shape (n, P)."""
+        rel = self.system.motions[j].position(ts) - w
+        unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
+        return np.einsum("nk,nkp->np", unit, self.ds(j, ts))
+
+    # ---------------------------------------------------------------- between events
+    def _segment(self, seg: Segment) -> None:
+        s, mode = self.system, seg.mode
+        ts = np.append(seg.nodes, seg.end)
+        dX = np.repeat(self.dX[:, None, :], ts.size, axis=1)  # (M, n + 1, P)
+        dZ = np.repeat(self.dZ[:, :, None, :], ts.size, axis=2)
+        dY = np.repeat(self.dY[:, None, :], ts.size, axis=1)
+        if self.P and ts.size:
+            for i in np.flatnonzero(mode.connected >= 0):
+                c = mode.connected[i]
+                if mode.empty[i] or self.slices[c] is None:
+                    continue
+                rate = s.mu[i, c] / s.r[i, c]
+                moved = rate * quadrature.cumulative(lambda u: self._distance_gradient(c, s.w[i], u), seg.start, ts)
+                dX[i] += moved
+                dZ[i, c] -= moved
+            if s.delivers:
+                for j in np.flatnonzero(mode.at_base):
+                    rows = np.flatnonzero(mode.z_positive[:, j])
+                    if rows.size == 0 or self.slices[j] is None:
+                        continue
+                    out = (s.beta[j] / s.rB[j]) * quadrature.cumulative(
+                        lambda u: self._distance_gradient(j, s.wB, u), seg.start, ts
+                    )
+                    dZ[rows, j] += out
+                    dY[rows] -= out
+        if seg.nodes.size:
+            n = seg.nodes.size
+            grad = self._integrand(seg.nodes, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
+            self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
+        self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
+        self.mode = mode
+
+    def _integrand(self, ts, X, Z, dX, dZ, dY) -> np.ndarray:
+        """(dJ1, dJ2, dJ3, dJ4)/dTheta at times ts, shape (4, n, P)."""
+        s, obj = self.system, self.system.objective
+        nz, a = obj.norm, obj.alpha
+        n = ts.size
+        g1 = np.einsum("i,inp->np", a, dX) / nz.M_X
+        g2 = np.einsum("i,inp->np", a, dY) / nz.M_X if s.delivers else np.zeros((n, self.P))
+        g3 = np.zeros((n, self.P))
+        g4 = np.zeros((n, self.P))
+        for j in range(s.N):
+            S = s.motions[j].position(ts)  # (n, 2)
+            ds = self.ds(j, ts)  # (n, 2, P)
+            # J4 (4.20): sum_i alpha_i X_i Q_ij + (sum_i alpha_i Z_ij) Q_Bj, Q = |s|^2 m0 - 2 s.m1 + m2
+            Q = np.stack([m.quadratic(S) for m in obj.moments])  # (M, n)
+            dQ = np.stack([np.einsum("nk,nkp->np", m.gradient(S), ds) for m in obj.moments])  # (M, n, P)
+            g4 += np.einsum("i,inp,in->np", a, dX, Q) + np.einsum("i,in,inp->np", a, X, dQ)
+            if obj.base_moments is not None:
+                ZB, dZB = a @ Z[:, j, :], np.einsum("i,inp->np", a, dZ[:, j])
+                QB = obj.base_moments.quadratic(S)
+                dQB = np.einsum("nk,nkp->np", obj.base_moments.gradient(S), ds)
+                g4 += dZB * QB[:, None] + ZB[:, None] * dQB
+            if s.delivers and self.slices[j] is not None:
+                g3 += self._idling_gradient(j, S, ds)
+        return np.stack((g1, g2, g3 / nz.M_I, g4 / nz.M_R))
+
+    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray) -> np.ndarray:
+        """dI_j/dTheta for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15):
+        P/(1+P) sum_k grad d_k . s' / d_k^+ while every d^+ > 0, else 0 (the max is flat)."""
+        s = self.system
+        centers = np.vstack((s.w, s.wB[None, :]))
+        radii = np.append(s.r[:, j], s.rB[j])
+        rel = S[None, :, :] - centers[:, None, :]  # (M+1, n, 2)
+        d = np.linalg.norm(rel, axis=-1)
+        dplus = d - radii[:, None]
+        idle = np.all(dplus > 0.0, axis=0)  # (n,)
+        safe = np.where(dplus > 0.0, dplus, 1.0)
+        log_p = np.where(idle, np.log(safe).sum(axis=0), -np.inf)
+        weight = np.where(idle, 1.0 / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P)
+        unit = rel / d[..., None]
+        terms = np.einsum("mnk,nkp->mnp", unit / safe[..., None], ds)
+        return weight[:, None] * terms.sum(axis=0)
+
+    # ---------------------------------------------------------------- at events
+    def on_event(self, event: Event, view: HarvestingView) -> None:
+        s, t = self.system, event.time
+        new = view.mode
+        tau = self._tau_prime(event)
+        fX0, fZ0, fY0 = s.rates(t, self.mode)
+        fX1, fZ1, fY1 = s.rates(t, new)
+        self.dX += (fX0 - fX1)[:, None] * tau
+        self.dZ += (fZ0 - fZ1)[:, :, None] * tau
+        self.dY += (fY0 - fY1)[:, None] * tau
+        if event.kind == "xi0":  # Proposition 4.1: X'_i(tau+) = 0 exactly
+            self.dX[event.target] = 0.0
+        if event.kind == "zeta0":
+            self.dZ[event.target, event.agent] = 0.0
+        self.mode = new
+        self._last = (t, tau)
+
+    def _tau_prime(self, event: Event) -> np.ndarray:
+        """d tau_k / dTheta by (3.18) for the event's guard."""
+        s, t, i, j = self.system, event.time, event.target, event.agent
+        if event.exogenous or self.P == 0:
+            return np.zeros(self.P)
+        if event.kind in ("delta0", "delta+", "base0", "base+"):
+            w = s.w[i] if event.kind.startswith("delta") else s.wB
+            rel = s.motions[j].position(t) - w
+            unit = rel / np.linalg.norm(rel)
+            return -(unit @ self.ds(j, np.array([t]))[0]) / float(unit @ s.motions[j].velocity(t))
+        if event.kind == "xi0":  # guard X_i (4.40)
+            rate = s.rates(t, self.mode)[0][i]
+            return -self.dX[i] / rate
+        if event.kind == "zeta0":  # guard Z_ij (4.60)
+            rate = s.rates(t, self.mode)[1][i, j]
+            return -self.dZ[i, j] / rate
+        if event.kind == "xi+":
+            if t == self._last[0]:  # induced by the event just before it (a hand-over)
+                return self._last[1]
+            c = self.mode.connected[i]
+            if c < 0 or self.slices[c] is None:
+                return np.zeros(self.P)
+            # guard mu p - sigma: d/dTheta = -(mu/r) grad d . s', d/dt = -(mu/r) grad d . v - sigma'
+            k = s.mu[i, c] / s.r[i, c]
+            rel = s.motions[c].position(t) - s.w[i]
+            unit = rel / np.linalg.norm(rel)
+            dg = -k * (unit @ self.ds(c, np.array([t]))[0])
+            rate = -k * float(unit @ s.motions[c].velocity(t)) - s.arrivals[i].slope(t)
+            return -dg / rate
+        raise ValueError(f"unknown event kind {event.kind!r}")
+
+    # ---------------------------------------------------------------- result
+    def gradient(self) -> np.ndarray:
+        """dJ/dTheta over the whole run (call after the run): (4.39) plus dJf of (4.21)."""
+        s = self.system
+        T = s.T
+        g1, g2, g3, g4 = self.integrals / T
+        if s.delivers:
+            gf = np.einsum("i,ijp->p", s.objective.alpha, self.dZ) / (T * s.objective.norm.M_X)
+            q = s.spec.q
+            return q * g1 - (1.0 - q) * g2 + g3 + g4 + gf
+        return g1 + g4
+
+    def by_agent(self) -> list[dict | None]:
+        """The gradient shaped like each agent's ``motion`` table in the mission file."""
+        g = self.gradient()
+        out: list[dict | None] = []
+        for j, sl in enumerate(self.slices):
+            if sl is None:
+                out.append(None)
+                continue
+            gj = g[sl].tolist()
+            names = self.system.motions[j].shape.parameters
+            if names[0] == "A":  # ellipse (4.70)
+                out.append({"center": gj[0:2], "axes": gj[2:4], "orientation": gj[4]})
+            else:  # Fourier (4.74): a, b, phase_x, phase_y
+                na = sum(1 for name in names if name.startswith("a["))
+                nb = sum(1 for name in names if name.startswith("b["))
+                out.append({
+                    "a": gj[:na], "b": gj[na : na + nb],
+                    "phase_x": gj[na + nb : 2 * na + nb], "phase_y": gj[2 * na + nb :],
+                })
+        return out
+
+
+def simulate_with_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
+    """Run ``mission`` on the event engine with an :class:`IPAEstimator` attached; returns the
+    :class:`models.simulate.RunResult` and the estimator (``.gradient()``, ``.by_agent()``)."""
+    from models.simulate import simulate
+
+    result = simulate(mission, seed=seed, plot_samples=plot_samples, attach=[lambda system: IPAEstimator(system, exact)])
+    return result, result.attached[0]
