@@ -404,7 +404,9 @@ class HarvestingSystem:
         """First root of X_i(t) = X_i + int sigma - mu int p (4.5) on [now, t_end].
 
         |X''| = |sigma' + (mu / r) d'| <= |sigma'|max + mu v / r bounds the curvature, so the
-        conservative-advancement root finder cannot step over the crossing.
+        conservative-advancement root finder cannot step over the crossing. From X_i = 0 (just
+        after ``xi+``, or an entry with X_i = 0) X_i rises until sigma - mu p turns negative, so
+        the search starts there, where X_i is clearly positive.
         """
         a, x0 = self.time, self.X[i]
         arr, motion = self.arrivals[i], self.motions[c]
@@ -417,75 +419,91 @@ class HarvestingSystem:
         def dX(t: float) -> float:
             return self._sigma(i, t) - mu * self._p(i, c, t)
 
-        K = arr.slope_bound() + mu * motion.speed / r
         start = a
-        if x0 <= 0.0:  # X = 0 and rising (after xi+, or an entry with X = 0): where is X' < 0 next?
-            if arr.constant_rate is not None:
-                # X' < 0 exactly inside the disk of radius r (1 - sigma / mu): X rises until then
-                r_eff = r * (1.0 - arr.constant_rate / mu)
-                later = [s for s, _ in motion.intervals(w, r_eff, a, t_end) if s > a + 1e-12 * self.T]
-                if r_eff <= 0.0 or not later:
-                    return None
-                start = later[0]
-            else:  # X(a + s) >= X'(a) s - K s^2 / 2 > 0 for s < 2 X'(a) / K
-                start = a + max(dX(a) / K, 1e-9 * self.T)
-            if start >= t_end:
+        if x0 <= 0.0:
+            start = self._rate_crossing(i, c, t_end, rising=False)
+            if start is None:
                 return None
         x_start = X(start)
         if x_start <= 0.0:
             return start
-        gtol = 1e-13 * max(1.0, x0) if x0 > 0.0 else 0.5 * min(1e-13, x_start)
+        K = arr.slope_bound() + mu * motion.speed / r
+        gtol = 1e-13 * max(1.0, x0, x_start)
         return first_root(X, dX, start, t_end, K, gtol=gtol, xtol=1e-12 * max(1.0, self.T))
 
     def _xi_plus_time(self, i: int, c: int, t_end: float) -> float | None:
-        """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5).
+        """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5)."""
+        t = self._rate_crossing(i, c, t_end, rising=True)
+        if t is None or self._sigma(i, t) <= 0.0:  # without inflow X_i stays at 0
+            return None
+        return t
 
-        Constant sigma: the agent leaves the disk of radius r (1 - sigma / mu), a closed-form
-        crossing. Otherwise conservative advancement on g = mu p - sigma in windows where the
-        distance stays above half its value, so |g''| <= (mu / r)(2 v^2 / d + a_max).
+    def _rate_crossing(self, i: int, c: int, t_end: float, rising: bool) -> float | None:
+        """The first time in [now, t_end) where sigma_i - mu p_ic turns positive (``rising``:
+        a held X_i leaves 0) or negative (X_i starts to fall), or None.
+
+        Constant sigma: the agent leaves (enters) the disk of radius r (1 - sigma / mu), a
+        closed-form crossing. Otherwise conservative advancement on g = +-(mu p - sigma) >= 0
+        in windows where the distance stays above half its value, so that
+        |g''| <= (mu / r)(2 v^2 / d + a_max); a crossing under way at ``now`` is stepped over
+        first, by the lower bound g(now + s) >= g'(now) s - K s^2 / 2.
         """
         arr, motion = self.arrivals[i], self.motions[c]
         mu, r, w, a = self.mu[i, c], self.r[i, c], self.w[i], self.time
+        eps = 1e-12 * max(1.0, self.T)
         if arr.constant_rate is not None:
-            sigma = arr.constant_rate
-            if sigma <= 0.0:
-                return None
-            r_eff = r * (1.0 - sigma / mu)
+            r_eff = r * (1.0 - arr.constant_rate / mu)
             if r_eff <= 0.0:
+                return a if rising else None
+            spans = [(s0, s1) for s0, s1 in motion.intervals(w, r_eff, a, t_end) if s1 > a + eps]
+            inside_now = bool(spans) and spans[0][0] <= a + eps
+            if rising:  # sigma > mu p outside the disk
+                if not inside_now:
+                    return a
+                return spans[0][1] if spans[0][1] < t_end else None
+            if inside_now:  # sigma < mu p inside it
                 return a
-            spans = motion.intervals(w, r_eff, a, t_end)
-            if not spans or spans[0][0] > a + 1e-12 * max(1.0, self.T):
-                return a
-            end = spans[0][1]
-            return end if end < t_end else None
+            return spans[0][0] if spans else None
+
+        sign = 1.0 if rising else -1.0
+        v, acc = motion.speed, motion.max_acceleration
 
         def g(t: float) -> float:
-            return mu * self._p(i, c, t) - self._sigma(i, t)
-
-        v, acc = motion.speed, motion.max_acceleration
+            return sign * (mu * self._p(i, c, t) - self._sigma(i, t))
 
         def dg(t: float) -> float:
             rel = motion.position(t) - w
             d = float(np.linalg.norm(rel))
             ddist = float(rel @ motion.velocity(t)) / d if d > 0.0 else -v
-            return -(mu / r) * ddist - arr.slope(t)
+            return sign * (-(mu / r) * ddist - arr.slope(t))
 
-        cuts = np.unique(np.concatenate(([a], motion.breakpoints(a, t_end), arr.breakpoints(a, t_end), [t_end])))
-        lipschitz = mu * v / r + arr.slope_bound()
+        def bound(t: float) -> tuple[float, float]:
+            """A window from t and the curvature bound valid in it."""
+            d = float(np.linalg.norm(motion.position(t) - w))
+            return (t + d / (2.0 * v), (mu / r) * (2.0 * v * v / d + acc)) if d > 0.0 else (t, np.inf)
+
         gtol, xtol = 1e-13 * mu, 1e-12 * max(1.0, self.T)
+        lipschitz = mu * v / r + arr.slope_bound()
+        t = a
+        if g(a) <= gtol:  # on the crossing now: g rises through 0, skip past it
+            window, K = bound(a)
+            slope = dg(a)
+            if not slope > 0.0 or not np.isfinite(K):
+                return a if rising else None
+            t = min(a + slope / K, window)
+        cuts = np.unique(np.concatenate(([t], motion.breakpoints(t, t_end), arr.breakpoints(t, t_end), [t_end])))
         for lo, hi in zip(cuts[:-1], cuts[1:]):
             t = lo
             while t < hi:
                 gt = g(t)
                 if gt <= gtol:
-                    return t if self._sigma(i, t) > 0.0 else None
-                d = float(np.linalg.norm(motion.position(t) - w))
-                window = min(hi, t + d / (2.0 * v)) if d > 0.0 else t
+                    return t
+                window, K = bound(t)
+                window = min(hi, window)
                 if window > t:
-                    K = (mu / r) * (2.0 * v * v / d + acc)
                     root = first_root(g, dg, t, window, K, gtol, xtol)
                     if root is not None:
-                        return root if self._sigma(i, root) > 0.0 else None
+                        return root
                 t = max(window, t + gt / lipschitz)
         return None
 
@@ -516,15 +534,16 @@ class HarvestingSystem:
                 cand = np.flatnonzero(inside[i])
                 self.connected[i] = int(cand[np.argmax(p[i, cand])]) if cand.size else -1
             c = self.connected[i]
-            inflow = float(arr.cumulative(t, np.array([tn]))[0] + arr.packets(t, np.array([tn]))[0])
+            packets = float(arr.packets(t, np.array([tn]))[0])
+            inflow = float(arr.cumulative(t, np.array([tn]))[0]) + packets
             moved = min(X[i] + inflow, h * self.mu[i, c] * p[i, c]) if c >= 0 else 0.0
             X[i] += inflow - moved
             if c >= 0:
                 Z[i, c] += moved
             if self.X[i] > 0.0 and X[i] <= 0.0:
                 events.append(Event(tn, "xi0", i, c))
-            elif self.X[i] <= 0.0 and X[i] > 0.0:
-                events.append(Event(tn, "xi+", i, None if c < 0 else c))
+            elif self.X[i] <= 0.0 and X[i] > 0.0:  # a packet makes it exogenous
+                events.append(Event(tn, "xi+", i, None if c < 0 else c, packets > 0.0))
         if self.delivers:
             dB = np.linalg.norm(S - self.wB, axis=-1)
             at_base = dB < self.rB
@@ -546,9 +565,7 @@ class HarvestingSystem:
 
     def packet_wake(self, i: int, t: float) -> Event | None:
         """A packet reaches target i at t: sync the state; X_i leaving 0 is an exogenous xi+."""
-        jump = float(self.arrivals[i].packets(self.time, np.array([t]))[0])
-        X, _, _ = self.values(np.array([t]))
-        if X[i, 0] - jump == 0.0 and jump > 0.0:
+        if self.empty[i]:  # held at 0 until this packet
             c = self.connected[i]
             return Event(t, "xi+", i, None if c < 0 else int(c), True)
         self.advance(t)

@@ -138,7 +138,7 @@ class TestClosedFormPass:
             return x0 + S * t - MU * int_p(a, V, R, tc, t_in, t)
 
         assert X(t_in) > 0.0 and X(tc) < 0.0  # premise: X reaches 0 before the closest approach
-        t_xi0 = brentq(X, t_in, tc, xtol=1e-15, rtol=4e-16)
+        t_xi0 = brentq(X, t_in, tc, xtol=1e-15, rtol=1e-15)
         # X held at 0 until mu p(t) = sigma again: the distance reaches r (1 - sigma/mu)
         r_eff = R * (1.0 - S / MU)
         t_xi_plus = tc + math.sqrt(r_eff**2 - a * a) / V
@@ -199,7 +199,8 @@ def random_missions(draw):
         pos = base + dist * np.array([math.cos(angle), math.sin(angle)])
         mu = draw(st.lists(st.floats(0.5, 50.0), min_size=n_a, max_size=n_a)) if draw(st.booleans()) \
             else draw(st.floats(0.5, 50.0))
-        initial = draw(st.sampled_from([0.0, 0.0, 1.0]) | st.floats(0.0, 5.0))
+        # (no tiny positive X(0): see test_packet_on_a_tiny_positive_queue_is_not_an_event)
+        initial = draw(st.sampled_from([0.0, 0.0, 1.0]) | st.floats(0.01, 5.0))
         targets.append({"position": pos.tolist(), "range": r, "collect_rate": mu, "initial": initial,
                         "weight": draw(st.floats(0.5, 2.0)), "arrival": draw(arrivals())})
     sites = [np.array(t["position"]) for t in targets] + [base]
@@ -248,10 +249,13 @@ class Invariants:
         w = np.array([t.position for t in spec.targets])
         starts = np.array([a.start for a in spec.agents])
         r = np.array([[t.range_for(j) for j in range(N)] for t in spec.targets])
-        # who is inside what at t = 0, from the geometry (an agent starting inside gives no delta0)
-        self.inside = np.linalg.norm(starts[None, :, :] - w[:, None, :], axis=-1) < r
+        # who is inside what at t = 0, from the geometry (an agent starting inside gives no
+        # delta0); None where the start is on a boundary (either first event is then valid)
+        d = np.linalg.norm(starts[None, :, :] - w[:, None, :], axis=-1)
+        self.inside = np.where(np.abs(d - r) < 1e-9, None, d < r).astype(object)
         rB = np.array([spec.base.range_for(j) for j in range(N)])
-        self.at_base = np.linalg.norm(starts - np.array(spec.base.position), axis=-1) < rB
+        dB = np.linalg.norm(starts - np.array(spec.base.position), axis=-1)
+        self.at_base = np.where(np.abs(dB - rB) < 1e-9, None, dB < rB).astype(object)
         self.empty = np.array([t.initial == 0.0 for t in spec.targets])
 
     def fail(self, msg: str) -> None:
@@ -275,32 +279,32 @@ class Invariants:
         i, j = e.target, e.agent
         if e.kind in ("delta0", "delta+"):
             want = e.kind == "delta+"
-            if self.inside[i, j] != want:
+            if self.inside[i, j] not in (want, None):
                 self.fail(f"{e}: inside={self.inside[i, j]} before it")
             self.inside[i, j] = not want
         elif e.kind in ("base0", "base+"):
             want = e.kind == "base+"
-            if self.at_base[j] != want or i is not None:
+            if self.at_base[j] not in (want, None) or i is not None:
                 self.fail(f"{e}: at_base={self.at_base[j]} before it")
             self.at_base[j] = not want
         elif e.kind == "xi0":
-            if self.empty[i] or not self.inside[i, j] or X[i] != 0.0:
+            if self.empty[i] or self.inside[i, j] is False or X[i] != 0.0:
                 self.fail(f"{e}: empty={self.empty[i]} inside={self.inside[i, j]} X={X[i]}")
             self.empty[i] = True
         elif e.kind == "xi+":
             if not self.empty[i]:
                 self.fail(f"{e}: queue was not empty")
-            if j is not None and not self.inside[i, j]:
+            if j is not None and self.inside[i, j] is False:
                 self.fail(f"{e}: tagged with agent {j}, which is out of range")
             self.empty[i] = False
         elif e.kind == "zeta0":
-            if not self.at_base[j] or Z[i, j] != 0.0:
+            if self.at_base[j] is False or Z[i, j] != 0.0:
                 self.fail(f"{e}: at_base={self.at_base[j]} Z={Z[i, j]}")
         if e.exogenous and e.kind != "xi+":
             self.fail(f"{e}: only a packet's xi+ is exogenous")
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(spec=random_missions(), seed=st.integers(0, 2**31 - 1))
 def test_conservation_and_event_logic_on_random_missions(spec, seed):
     inv = Invariants(spec)
@@ -337,7 +341,7 @@ def test_tiny_chord_on_a_leg_gives_both_crossings():
     # the chord: 1e-4 / v. Relative 1e-6: a 1-ulp change of a coordinate of size 5 already
     # moves these crossings by ~1.8e-11 (the crossing is ill-conditioned, dt/dy0 = a / (v h) = 2e4)
     assert ev.time[1] - ev.time[0] == pytest.approx(2 * half / v, rel=1e-6)
-    assert 2 * half == pytest.approx(1e-4, rel=1e-8)
+    assert 2 * half == pytest.approx(1e-4, rel=1e-7)  # y0 itself carries a 1-ulp error
 
 
 def test_tangent_leg_gives_no_crossing():
@@ -397,6 +401,35 @@ def test_ellipse_grazing_a_disk_gives_both_crossings(depth):
     assert ev.time[0] == pytest.approx(t_in, abs=1e-9)
     assert ev.time[1] == pytest.approx(t_out, abs=1e-9)
     assert 0.0 < ev.time[1] - ev.time[0] < 2e-3
+
+
+@pytest.mark.parametrize("rho0,depth", [(1.0, 0.5), (2.5, 0.79), (4.0, 0.2)])
+def test_ellipse_pass_collects_the_integral_of_p(rho0, depth):
+    # Z at the exit of a pass on an ellipse = mu int p dt, computed here in rho with the arc-length
+    # speed |x'(rho)| / v (scipy quad), independent of the library's lap table and quadrature
+    E, r, speed, mu = _Ellipse(), 0.8, 0.7, 10.0
+    p, t = E.point(rho0), E.tangent(rho0)
+    n = np.array([t[1], -t[0]]) / np.linalg.norm(t)
+    if n @ (p - np.array(E.C)) < 0:
+        n = -n
+    w = p + n * (r - depth)
+    m = mission_from_dict({
+        "kind": "harvesting", "horizon": 30.0, "space": [[0, 10], [0, 10]],
+        "base": {"position": [5, 5], "range": 0.3}, "targets": [target(w, r, mu, 100.0)],
+        "agents": [{"speed": speed, "deliver_rate": 5.0,
+                    "motion": {"kind": "ellipse", "center": list(E.C), "axes": list(E.AXES), "orientation": E.PHI}}]})
+    rec = Recorder()
+    res = simulate(m, listeners=[rec])
+    dist = lambda u: float(np.linalg.norm(E.point(u) - w))
+    rho_in = brentq(lambda u: dist(u) - r, rho0 - 1.5, rho0, xtol=1e-15)
+    rho_out = brentq(lambda u: dist(u) - r, rho0, rho0 + 1.5, xtol=1e-15)
+    collected = mu * quad(lambda u: (1 - dist(u) / r) * np.linalg.norm(E.tangent(u)) / speed, rho_in, rho_out,
+                          epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+    entry, exit_ = rec.of("delta0")[0], rec.of("delta+")[0]
+    assert entry["time"] == pytest.approx(E.arc(rho_in) / speed, abs=1e-9)
+    assert exit_["time"] == pytest.approx(E.arc(rho_out) / speed, abs=1e-9)
+    assert exit_["Z"][0, 0] == pytest.approx(collected, rel=1e-9)
+    assert exit_["X"][0] == pytest.approx(100.0 + 0.5 * exit_["time"] - collected, rel=1e-9)
 
 
 # ---------------------------------------------------------------------------- 4. event semantics
@@ -636,3 +669,137 @@ def test_arrivals_do_not_depend_on_other_targets():
     b = simulate(_stochastic_mission(extra_target=True), seed=9)
     np.testing.assert_array_equal(a.system.arrivals[0].times, b.system.arrivals[0].times)
     np.testing.assert_array_equal(a.system.arrivals[1].values, b.system.arrivals[1].values)
+
+
+# ---------------------------------------------------------------------------- more semantics
+def test_packet_on_a_tiny_positive_queue_is_not_an_event():
+    m = mission_from_dict({
+        "kind": "harvesting", "horizon": 5.0, "space": [[0, 10], [0, 10]],
+        "base": {"position": [1, 1], "range": 0.5},
+        "targets": [target((8, 8), 0.5, 10.0, 1e-20, {"kind": "poisson", "rate": 1.0, "size": 1.0})],
+        "agents": [leg_agent([(1, 5)])]})  # parked far away: nothing ever collects
+    res = simulate(m, seed=0)
+    assert res.system.arrivals[0].times.size > 0
+    # X(0) = 1e-20 > 0 and nothing drains it: X never is 0, so no xi event at all
+    assert len(res.events) == 0, res.events
+
+
+def test_two_identical_agents_only_the_lower_index_collects():
+    # simultaneous entries: A4 connects one agent (the lower index); the other collects nothing,
+    # also in the instant between the two simultaneous exits
+    mu = 10.0
+    m = harvesting([target((5.0, 5.0), 1.0, mu, 100.0)],
+                   [leg_agent([(0.0, 5.2), (10.0, 5.2)]), leg_agent([(0.0, 5.2), (10.0, 5.2)])],
+                   base=((5.0, 10.0), 0.5))
+    rec = Recorder()
+    res = simulate(m, listeners=[rec])
+    ev = res.events
+    assert [(k, a) for k, a in zip(ev.kind, ev.agent)] == [("delta0", 0), ("delta0", 1), ("delta+", 0), ("delta+", 1)]
+    h = math.sqrt(1 - 0.04)
+    assert res.system.Z[0, 1] == 0.0
+    assert res.system.Z[0, 0] == pytest.approx(mu * int_p(0.2, 1.0, 1.0, 5.0, 5.0 - h, 5.0 + h), rel=1e-9)
+
+
+def test_event_at_the_horizon_is_not_reported():
+    m = harvesting([target((5.0, 5.0), 1.0, 10.0, 1.0)], [leg_agent([(0.0, 5.0), (10.0, 5.0)])],
+                   base=((5.0, 10.0), 0.5), horizon=4.0)  # delta0 would be at t = 4 = T
+    assert len(simulate(m).events) == 0
+    m = harvesting([target((5.0, 5.0), 1.0, 10.0, 1.0)], [leg_agent([(0.0, 5.0), (10.0, 5.0)])],
+                   base=((5.0, 10.0), 0.5), horizon=4.001)
+    assert simulate(m).events.kind.tolist() == ["delta0"]
+
+
+def _independent_parked_run(sig_knots: np.ndarray, P: float, c: float, x0: float, T: float):
+    """xi0 / xi+ times of X' = sigma(t) - c (held at 0 while sigma <= c), sigma linear between
+    knots k P with values sig_knots[k]: solved segment by segment in closed form."""
+    events, t, x, empty = [], 0.0, x0, x0 == 0.0
+    k = 0
+    while t < T:
+        k = int(t // P)
+        lo, hi = k * P, min((k + 1) * P, T)
+        v0, s = sig_knots[k], (sig_knots[k + 1] - sig_knots[k]) / P
+        g0 = v0 + s * (t - lo) - c  # X' at t (when not held)
+        if empty:
+            # leaves 0 where sigma(t) = c with sigma rising
+            if s > 0 and g0 <= 0:
+                tc = lo + (c - v0) / s
+                if t < tc < hi:
+                    events.append(("xi+", tc))
+                    t, x, empty = tc, 0.0, False
+                    continue
+            t = hi
+            continue
+        # X(t + u) = x + g0 u + s u^2 / 2 on this segment: first root u > 0
+        roots = np.roots([0.5 * s, g0, x]) if s != 0 else np.array([-x / g0]) if g0 != 0 else np.array([])
+        roots = np.sort(roots[np.isreal(roots)].real)
+        roots = roots[roots > 1e-12]
+        if roots.size and t + roots[0] < hi:
+            t = t + roots[0]
+            events.append(("xi0", t))
+            x, empty = 0.0, True
+            continue
+        x = x + g0 * (hi - t) + 0.5 * s * (hi - t) ** 2
+        t = hi
+    return events
+
+
+@pytest.mark.parametrize("seed", [8, 14, 0, 2])
+def test_piecewise_linear_inflow_against_independent_solution(seed):
+    # agent parked at distance 0.5 from the target (r = 1): it collects at mu p = 2 * 0.5 = 1 for
+    # the whole run; the random inflow crosses 1 repeatedly, so X empties and refills
+    mu, P, T, x0 = 2.0, 1.0, 20.0, 0.5
+    m = harvesting([target((5.0, 5.0), 1.0, mu, x0, {"kind": "piecewise-linear", "mean": 1.0, "period": P})],
+                   [leg_agent([(5.0, 5.5)])], base=((5.0, 9.0), 0.5), horizon=T)
+    rec = Recorder()
+    res = simulate(m, seed=seed, listeners=[rec])
+    arr = res.system.arrivals[0]
+    knots = np.arange(int(T / P) + 2) * P
+    sig = np.asarray(arr.rate(knots), dtype=float)
+    # the sample path is linear between knots (checked at midpoints), in [0, 2]
+    np.testing.assert_allclose(arr.rate(knots[:-1] + 0.5 * P), 0.5 * (sig[:-1] + sig[1:]), rtol=1e-12)
+    assert sig.min() >= 0.0 and sig.max() <= 2.0
+    expected = _independent_parked_run(sig, P, mu * 0.5, x0, T)
+    got = [(k, t) for k, t in zip(res.events.kind, res.events.time)]
+    assert len(expected) >= 2
+    assert [k for k, _ in got] == [k for k, _ in expected]
+    np.testing.assert_allclose([t for _, t in got], [t for _, t in expected], atol=1e-9)
+    for r in rec.rows:
+        assert r["X"][0] == pytest.approx(0.0, abs=1e-12)
+        assert r["X"].sum() + r["Z"].sum() == pytest.approx(x0 + r["arrived"], rel=1e-12)
+
+
+def test_agents_in_range_at_start_closest_is_connected():
+    # no delta0 at t = 0 (initial conditions are not events); A4 at t = 0 picks the largest p:
+    # agent 1 (distance 0.2) over agent 0 (distance 0.6), both parked
+    x0, sig, mu = 5.0, 0.5, 10.0
+    m = harvesting([target((5.0, 5.0), 1.0, mu, x0)],
+                   [leg_agent([(5.6, 5.0)]), leg_agent([(5.0, 4.8)])], base=((5.0, 9.0), 0.5), horizon=5.0)
+    rec = Recorder()
+    res = simulate(m, listeners=[rec])
+    # X' = sigma - mu p_1 = 0.5 - 10 * 0.8 = -7.5: xi0 at X(0) / 7.5, then X held at 0
+    assert res.events.kind.tolist() == ["xi0"]
+    assert res.events.agent.tolist() == [1]
+    assert res.events.time[0] == pytest.approx(x0 / (mu * 0.8 - sig), abs=1e-9)
+    assert res.system.Z[0, 0] == 0.0
+    assert res.system.Z[0, 1] == pytest.approx(x0 + sig * 5.0, rel=1e-12)
+    assert res.system.X[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_empty_target_with_inflow_leaves_zero_at_start():
+    # docs/model.md: an empty target with inflow and no agent in range gives xi+ at t = 0
+    m = harvesting([target((5.0, 5.0), 1.0, 10.0, 0.0), target((2.0, 2.0), 1.0, 10.0, 0.0, {"kind": "constant", "rate": 0.0}),
+                    target((8.0, 2.0), 1.0, 10.0, 2.0)],
+                   [leg_agent([(0.0, 9.5)])], base=((8.0, 8.0), 0.5), horizon=5.0)
+    ev = simulate(m).events
+    assert ev.kind.tolist() == ["xi+"]
+    assert ev.time[0] == 0.0 and ev.target[0] == 0 and pd.isna(ev.agent[0])
+
+
+def test_time_driven_engine_marks_packet_xi_plus_exogenous():
+    m = harvesting([target((5.0, 5.0), 1.0, 10.0, 0.0, {"kind": "poisson", "rate": 1.5, "size": 0.4})],
+                   [leg_agent([(0.0, 5.0), (10.0, 5.0)], loop=True)], base=((5.0, 10.0), 0.5), horizon=40.0)
+    a = simulate(m, seed=11)
+    b = simulate(m, engine="time", dt=0.001, seed=11, plot_samples=0)
+    assert a.summary["event_counts"] == b.summary["event_counts"]
+    assert a.events.exogenous.sum() == 8
+    assert b.events.exogenous.tolist() == a.events.exogenous.tolist()

@@ -1,0 +1,467 @@
+"""Unit tests of the hybrid discrete-event kernel (des/): exact event-time tools (roots),
+Gauss-Legendre quadrature, named random streams and the SimPy kernel's tie order.
+
+Every reference value is computed independently of the code under test: hand solutions,
+polynomials built from known roots, dense sampling + brentq, exact antiderivatives.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import brentq
+
+from des import quadrature
+from des.events import Event
+from des.kernel import Simulation
+from des.rng import RandomStreams
+from des.roots import disk_interval, first_root, trig_coefficients, trig_roots
+from models.harvesting import KINDS, rank as harvesting_rank
+
+
+# ---------------------------------------------------------------------------- disk_interval
+class TestDiskInterval:
+    def test_hand_solution_crossing(self):
+        # |(2t - 5, -3)| = 5  <=>  (2t - 5)^2 = 16  <=>  t = 1/2 or t = 9/2
+        got = disk_interval(np.array([0.0, 0.0]), np.array([2.0, 0.0]), np.array([5.0, 3.0]), 5.0)
+        assert got is not None
+        assert got[0] == pytest.approx(0.5, abs=1e-14)
+        assert got[1] == pytest.approx(4.5, abs=1e-14)
+
+    def test_hand_solution_diagonal_start_inside(self):
+        # p = (1, 1), u = (3, 4) (speed 5), w = (1, 1), r = 10: |(3t, 4t)| = 5|t| = 10 -> t = -+2
+        got = disk_interval(np.array([1.0, 1.0]), np.array([3.0, 4.0]), np.array([1.0, 1.0]), 10.0)
+        assert got == pytest.approx((-2.0, 2.0), abs=1e-14)
+
+    def test_hand_solution_leaving_only(self):
+        # start inside off-centre: p = (0, 0), u = (1, 0), w = (1, 0), r = 2: |t - 1| = 2 -> t = -1, 3
+        got = disk_interval(np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([1.0, 0.0]), 2.0)
+        assert got == pytest.approx((-1.0, 3.0), abs=1e-14)
+
+    def test_miss_and_tangent(self):
+        p, u, w = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([5.0, 3.0])
+        assert disk_interval(p, u, w, 3.0) is None  # tangent: zero-length contact
+        assert disk_interval(p, u, w, 2.9) is None  # miss
+        assert disk_interval(p, np.zeros(2), w, 10.0) is None  # not moving
+
+    def test_tiny_chord_found(self):
+        # chord of length 1e-4 (half-chord h = 5e-5) through the unit disk at (5, 5)
+        h = 0.5e-4
+        y0 = 5.0 + math.sqrt(1.0 - h * h)
+        a = y0 - 5.0  # exact (Sterbenz); the reference uses this float offset exactly
+        half = math.sqrt((1.0 - a) * (1.0 + a))
+        got = disk_interval(np.array([0.0, y0]), np.array([1.0, 0.0]), np.array([5.0, 5.0]), 1.0)
+        assert got is not None
+        assert got[0] == pytest.approx(5.0 - half, abs=1e-10)
+        assert got[1] == pytest.approx(5.0 + half, abs=1e-10)
+        assert got[1] - got[0] == pytest.approx(2 * half, rel=1e-6)
+
+    @settings(max_examples=100, deadline=None)
+    @given(
+        px=st.floats(-5, 5), py=st.floats(-5, 5), ux=st.floats(-3, 3), uy=st.floats(-3, 3),
+        wx=st.floats(-5, 5), wy=st.floats(-5, 5), r=st.floats(0.1, 5),
+    )
+    def test_random_against_geometry(self, px, py, ux, uy, wx, wy, r):
+        p, u, w = np.array([px, py]), np.array([ux, uy]), np.array([wx, wy])
+        speed = math.hypot(ux, uy)
+        assume(speed > 1e-3)
+        # independent: distance of the line to w, foot of the perpendicular
+        e = u / speed
+        s_foot = float((w - p) @ e)  # arc length to the foot
+        h = abs(float(e[0] * (w - p)[1] - e[1] * (w - p)[0]))
+        got = disk_interval(p, u, w, r)
+        if h >= r * (1 - 1e-9):
+            if got is not None:  # near-tangent: only a vanishing interval is acceptable
+                assert got[1] - got[0] < 1e-3
+            return
+        assume(r - h > 1e-6)
+        half = math.sqrt((r - h) * (r + h))
+        assert got is not None
+        assert got[0] == pytest.approx((s_foot - half) / speed, abs=1e-8)
+        assert got[1] == pytest.approx((s_foot + half) / speed, abs=1e-8)
+
+
+# ---------------------------------------------------------------------------- trig_roots
+def _sin_half_pair(a: float, b: float) -> np.ndarray:
+    """Coefficients k = -1..1 of sin((u - a)/2) sin((u - b)/2) = [cos((a-b)/2) - cos(u - (a+b)/2)]/2."""
+    m = 0.5 * (a + b)
+    return np.array([-0.25 * np.exp(1j * m), 0.5 * math.cos(0.5 * (a - b)), -0.25 * np.exp(-1j * m)])
+
+
+def _product_coefficients(roots: np.ndarray, scale: float) -> np.ndarray:
+    """Laurent coefficients (k = -K..K) of scale * prod_k sin((u - u_k)/2), an even number of roots."""
+    coef = np.array([scale], dtype=complex)
+    for a, b in zip(roots[0::2], roots[1::2]):
+        coef = np.convolve(coef, _sin_half_pair(a, b))
+    return coef
+
+
+@st.composite
+def separated_roots(draw, min_sep=0.15):
+    n = 2 * draw(st.integers(1, 4))
+    pts = draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True), min_size=n, max_size=n))
+    pts = np.sort(np.array(pts))
+    gaps = np.diff(np.append(pts, pts[0] + 2 * math.pi))
+    assume(gaps.min() > min_sep)
+    return pts
+
+
+def _assert_same_angles(got: np.ndarray, want: np.ndarray, period: float, tol: float) -> None:
+    """Each wanted root has a distinct found root within tol, distance measured on the circle."""
+    diff = np.abs(np.subtract.outer(want, got))
+    diff = np.minimum(diff, period - diff)
+    nearest = diff.argmin(axis=1)
+    assert len(set(nearest.tolist())) == want.size, (got, want)
+    assert diff.min(axis=1).max() <= tol, (got, want)
+
+
+class TestTrigRoots:
+    def test_product_coefficients_are_right(self):
+        # the reference construction itself, against direct evaluation
+        roots = np.array([0.3, 1.7, 2.9, 5.0])
+        coef = _product_coefficients(roots, 2.0)
+        u = np.linspace(0, 2 * np.pi, 37)
+        k = np.arange(-2, 3)
+        g = (np.exp(1j * np.outer(u, k)) @ coef).real
+        direct = 2.0 * np.prod([np.sin((u - r) / 2) for r in roots], axis=0)
+        np.testing.assert_allclose(g, direct, atol=1e-13)
+
+    def test_hand_cosine(self):
+        # cos(u) has roots pi/2, 3pi/2
+        coef = np.array([0.5, 0.0, 0.5], dtype=complex)
+        np.testing.assert_allclose(trig_roots(coef), [math.pi / 2, 3 * math.pi / 2], atol=1e-12)
+
+    def test_no_real_roots(self):
+        # 2 + cos(u) > 0
+        coef = np.array([0.5, 2.0, 0.5], dtype=complex)
+        assert trig_roots(coef).size == 0
+
+    @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+    @given(roots=separated_roots(), scale=st.floats(0.1, 10.0), sign=st.sampled_from([-1.0, 1.0]))
+    def test_recovers_known_roots(self, roots, scale, sign):
+        coef = _product_coefficients(roots, sign * scale)
+        got = trig_roots(coef)
+        assert got.size == roots.size
+        _assert_same_angles(got, roots, 2 * math.pi, 1e-9)
+
+    @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+    @given(roots=separated_roots(), period=st.floats(0.5, 20.0))
+    def test_recovers_known_roots_with_period(self, roots, period):
+        coef = _product_coefficients(roots, 1.0)
+        got = trig_roots(coef, period=period)
+        assert got.size == roots.size
+        _assert_same_angles(got, roots * period / (2 * math.pi), period, 1e-9 * period)
+
+    def test_roots_lie_in_half_open_period(self):
+        # regression: np.mod of a tiny negative angle used to round up to 2 pi (fixed in f32381c)
+        roots = np.array([0.0, 1.0, 2.0, 2.625])
+        got = trig_roots(_product_coefficients(roots, -1.0))
+        assert got.size == 4
+        assert np.all((got >= 0.0) & (got < 2 * math.pi)), got
+
+    def test_trig_coefficients_interpolate(self):
+        # a degree-2 trigonometric polynomial sampled at 5 points is reproduced exactly
+        N = 5
+        u = 2 * np.pi * np.arange(N) / N
+        f = lambda x: 1.0 + 2.0 * np.cos(x) - 0.5 * np.sin(2 * x) + 0.25 * np.cos(2 * x + 0.3)
+        coef = trig_coefficients(f(u))
+        x = np.linspace(0, 2 * np.pi, 50)
+        k = np.arange(-2, 3)
+        np.testing.assert_allclose((np.exp(1j * np.outer(x, k)) @ coef).real, f(x), atol=1e-13)
+
+
+# ---------------------------------------------------------------------------- first_root
+@st.composite
+def cosine_sums(draw):
+    """g(t) = c + sum a_k cos(w_k t + phi_k) with g(0) > 0, and |g''| <= sum |a_k| w_k^2."""
+    n = draw(st.integers(1, 4))
+    amps = draw(st.lists(st.floats(0.1, 2.0), min_size=n, max_size=n))
+    freqs = draw(st.lists(st.floats(0.2, 6.0), min_size=n, max_size=n))
+    phases = draw(st.lists(st.floats(0.0, 2 * math.pi), min_size=n, max_size=n))
+    c = draw(st.floats(-1.5, 2.5))
+    amps, freqs, phases = map(np.array, (amps, freqs, phases))
+    g0 = c + float(amps @ np.cos(phases))
+    assume(g0 > 1e-3)
+    return c, amps, freqs, phases
+
+
+def _reference_first_root(g, a: float, b: float, n: int = 200_001) -> float | None:
+    """Dense sampling + brentq on the first sign change (the independent reference)."""
+    t = np.linspace(a, b, n)
+    v = g(t)
+    neg = np.flatnonzero(v <= 0.0)
+    if neg.size == 0:
+        return None
+    k = int(neg[0])
+    if v[k] == 0.0:
+        return float(t[k])
+    return brentq(g, t[k - 1], t[k], xtol=1e-14, rtol=4 * np.finfo(float).eps)
+
+
+class TestFirstRoot:
+    def test_hand_linear(self):
+        # g = 3 - 2t: root 1.5; g'' = 0 (any positive bound works)
+        got = first_root(lambda t: 3 - 2 * t, lambda t: -2.0, 0.0, 10.0, 1.0, 1e-14, 1e-14)
+        assert got == pytest.approx(1.5, abs=1e-12)
+
+    def test_hand_first_of_several(self):
+        # cos(t) + 0.5 on [0, 20]: roots 2pi/3, 4pi/3, ... first is 2pi/3
+        got = first_root(lambda t: np.cos(t) + 0.5, lambda t: -np.sin(t), 0.0, 20.0, 1.0, 1e-14, 1e-14)
+        assert got == pytest.approx(2 * math.pi / 3, abs=1e-10)
+
+    def test_none_when_positive(self):
+        assert first_root(lambda t: 2 + np.cos(t), lambda t: -np.sin(t), 0.0, 30.0, 1.0, 1e-14, 1e-14) is None
+
+    def test_narrow_dip_is_not_skipped(self):
+        # a dip below zero of width ~2e-3 at t = 7, far from the start
+        g = lambda t: (t - 7.0) ** 2 - 1e-6
+        dg = lambda t: 2 * (t - 7.0)
+        got = first_root(g, dg, 0.0, 20.0, 2.0, 1e-16, 1e-14)
+        assert got == pytest.approx(7.0 - 1e-3, abs=1e-10)
+
+    @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+    @given(f=cosine_sums(), b=st.floats(1.0, 15.0))
+    def test_never_later_than_first_root(self, f, b):
+        c, amps, freqs, phases = f
+
+        def g(t):
+            t = np.asarray(t, dtype=float)
+            return c + np.cos(np.multiply.outer(t, freqs) + phases) @ amps
+
+        def dg(t):
+            return float(-(np.sin(freqs * t + phases) * freqs) @ amps)
+
+        K = float(amps @ freqs**2)
+        gtol = 1e-12
+        got = first_root(lambda t: float(g(t)), dg, 0.0, b, K, gtol=gtol, xtol=1e-13)
+        ref = _reference_first_root(g, 0.0, b)
+        if ref is not None:
+            assert got is not None, f"missed the root at {ref}"
+            assert got <= ref + 1e-9, f"returned {got}, later than the first root {ref}"
+        if got is not None:
+            assert 0.0 <= got <= b
+            # a genuine zero (or a touch within tolerance), and positive before it
+            assert abs(float(g(got))) <= 1e-8
+            before = np.linspace(0.0, got, 20_001)[:-1]
+            before = before[before < got - 1e-7]
+            assert np.all(g(before) > -1e-12)
+            if ref is not None:
+                # when the reference crossing is transversal, it is the same root
+                slope = abs(dg(ref))
+                if slope > 1e-3 and got > ref - 1e-3:
+                    assert got == pytest.approx(ref, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------- quadrature
+class TestQuadrature:
+    @settings(max_examples=60, deadline=None)
+    @given(
+        coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=21),
+        a=st.floats(-3, 3), length=st.floats(0.01, 4), panel=st.floats(0.05, 5),
+    )
+    def test_integrate_polynomial(self, coefs, a, length, panel):
+        b = a + length
+        p = np.polynomial.Polynomial(coefs)
+        P = p.integ()
+        exact = P(b) - P(a)
+        got = quadrature.integrate(lambda t: p(t), a, b, panel)
+        scale = np.polynomial.Polynomial(np.abs(coefs)).integ()
+        bound = max(abs(a), abs(b))
+        assert abs(got - exact) <= 1e-12 * max(1.0, float(scale(bound) * 2))
+
+    @pytest.mark.parametrize("a,b,panel", [(0.0, 1.0, 0.25), (-2.0, 3.0, 10.0), (1.0, 7.0, 0.5)])
+    def test_integrate_exp(self, a, b, panel):
+        exact = math.exp(b) - math.exp(a)
+        assert quadrature.integrate(np.exp, a, b, panel) == pytest.approx(exact, rel=1e-12)
+
+    def test_integrate_empty(self):
+        assert quadrature.integrate(np.exp, 2.0, 2.0, 0.1) == 0.0
+        assert quadrature.integrate(np.exp, 3.0, 2.0, 0.1) == 0.0
+
+    @settings(max_examples=60, deadline=None)
+    @given(
+        coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=21),
+        a=st.floats(-2, 2),
+        offsets=st.lists(st.floats(0.0, 3.0), min_size=1, max_size=30),
+    )
+    def test_cumulative_polynomial(self, coefs, a, offsets):
+        p = np.polynomial.Polynomial(coefs)
+        P = p.integ()
+        ts = a + np.array(offsets)  # unsorted, possibly repeated, possibly == a
+        got = quadrature.cumulative(lambda t: p(t), a, ts)
+        exact = P(ts) - P(a)
+        scale = np.polynomial.Polynomial(np.abs(coefs)).integ()(abs(a) + 3.0) * 2
+        np.testing.assert_allclose(got, exact, rtol=0, atol=1e-12 * max(1.0, scale))
+
+    def test_cumulative_exp(self):
+        rng = np.random.default_rng(5)
+        ts = rng.uniform(-1.0, 4.0, size=50)
+        a = -1.0
+        got = quadrature.cumulative(np.exp, a, ts)
+        np.testing.assert_allclose(got, np.exp(ts) - np.exp(a), rtol=1e-12)
+        # and at t == a
+        assert quadrature.cumulative(np.exp, a, np.array([a]))[0] == 0.0
+
+
+# ---------------------------------------------------------------------------- RandomStreams
+class TestRandomStreams:
+    def test_same_name_same_numbers(self):
+        a = RandomStreams(42).stream("arrival/0").standard_normal(100)
+        b = RandomStreams(42).stream("arrival/0").standard_normal(100)
+        np.testing.assert_array_equal(a, b)
+        # twice from the same object as well
+        s = RandomStreams(42)
+        np.testing.assert_array_equal(s.stream("arrival/0").random(10), s.stream("arrival/0").random(10))
+
+    def test_different_names_differ(self):
+        s = RandomStreams(42)
+        names = [f"arrival/{i}" for i in range(20)] + ["agent/0", "policy"]
+        draws = [s.stream(n).random(8) for n in names]
+        for i in range(len(draws)):
+            for j in range(i + 1, len(draws)):
+                assert not np.array_equal(draws[i], draws[j]), (names[i], names[j])
+
+    def test_different_seeds_differ(self):
+        a = RandomStreams(1).stream("arrival/0").random(8)
+        b = RandomStreams(2).stream("arrival/0").random(8)
+        assert not np.array_equal(a, b)
+
+    def test_independent_of_creation_order(self):
+        s1 = RandomStreams(7)
+        x1 = s1.stream("arrival/0").random(5)
+        y1 = s1.stream("arrival/1").random(5)
+        s2 = RandomStreams(7)
+        y2 = s2.stream("arrival/1").random(5)
+        _ = s2.stream("other").random(100)
+        x2 = s2.stream("arrival/0").random(5)
+        np.testing.assert_array_equal(x1, x2)
+        np.testing.assert_array_equal(y1, y2)
+
+    def test_streams_are_uncorrelated(self):
+        s = RandomStreams(3)
+        a = s.stream("arrival/0").standard_normal(20_000)
+        b = s.stream("arrival/1").standard_normal(20_000)
+        assert abs(np.corrcoef(a, b)[0, 1]) < 0.04  # ~ 5.6 sigma for independent streams
+
+    def test_negative_seed_rejected(self):
+        with pytest.raises(ValueError):
+            RandomStreams(-1)
+
+
+# ---------------------------------------------------------------------------- kernel tie order
+class _Scripted:
+    """A component that emits a fixed list of events (time order), one at a time."""
+
+    def __init__(self, events: list[Event]) -> None:
+        self.pending = list(events)
+
+    def predict(self):
+        if not self.pending:
+            return None
+        e = self.pending[0]
+        return (e.time, e)
+
+    def wake(self, time):
+        return None
+
+
+class _FakeModel:
+    """apply() removes the fired event from its owner and asks nothing else to replan."""
+
+    def __init__(self) -> None:
+        self.components: dict[object, _Scripted] = {}
+        self.applied: list[Event] = []
+
+    def apply(self, event: Event):
+        self.applied.append(event)
+        for key, comp in self.components.items():
+            if comp.pending and comp.pending[0] is event:
+                comp.pending.pop(0)
+                return {key}
+        raise AssertionError(f"event {event} not owned by any component")
+
+
+def _run(scripts: dict[object, list[Event]], rank, horizon: float = 10.0):
+    model = _FakeModel()
+    sim = Simulation(horizon, model.apply, None, rank)
+    for key, events in scripts.items():
+        comp = _Scripted(events)
+        model.components[key] = comp
+        sim.add(key, comp)
+    sim.run()
+    return sim.trace.events, model.applied
+
+
+class TestKernelTieOrder:
+    def test_rank_orders_simultaneous_events(self):
+        order = {"alpha": 1, "beta": 0}
+        rank = lambda e: order[e.kind]
+        a = Event(1.0, "alpha", 0, None)
+        b = Event(1.0, "beta", 1, None)
+        # 'alpha' component added first: the rank still puts 'beta' first
+        trace, applied = _run({"A": [a], "B": [b]}, rank)
+        assert [e.kind for e in trace] == ["beta", "alpha"]
+        assert applied == trace
+        # reversing the rank reverses the order (it is the rank, not the insertion order)
+        order.update(alpha=0, beta=1)
+        trace, _ = _run({"A": [a], "B": [b]}, rank)
+        assert [e.kind for e in trace] == ["alpha", "beta"]
+        order.update(alpha=0, beta=1)
+        trace, _ = _run({"B": [b], "A": [a]}, rank)
+        assert [e.kind for e in trace] == ["alpha", "beta"]
+
+    def test_time_before_rank(self):
+        rank = lambda e: {"late": 0, "early": 5}[e.kind]
+        trace, _ = _run({"A": [Event(2.0, "late")], "B": [Event(1.0, "early")]}, rank)
+        assert [(e.time, e.kind) for e in trace] == [(1.0, "early"), (2.0, "late")]
+
+    def test_harvesting_rank_on_all_kinds(self):
+        # one component per kind, all at t = 3, added in reverse of the expected order
+        events = [Event(3.0, k, 0 if k not in ("base+", "base0") else None, 0) for k in KINDS]
+        scripts = {("c", k): [e] for k, e in zip(range(len(events)), reversed(events))}
+        trace, _ = _run(scripts, harvesting_rank)
+        assert [e.kind for e in trace] == list(KINDS)
+        # the documented tie-break: leaving before emptying before entering
+        kinds = [e.kind for e in trace]
+        assert kinds.index("delta+") < kinds.index("xi0") < kinds.index("delta0")
+        assert kinds.index("base+") < kinds.index("zeta0") < kinds.index("base0")
+
+    def test_harvesting_rank_target_then_agent(self):
+        evs = [Event(1.0, "delta0", 2, 0), Event(1.0, "delta0", 0, 1), Event(1.0, "delta0", 0, 0),
+               Event(1.0, "delta0", 1, 3)]
+        scripts = {k: [e] for k, e in enumerate(evs)}
+        trace, _ = _run(scripts, harvesting_rank)
+        assert [(e.target, e.agent) for e in trace] == [(0, 0), (0, 1), (1, 3), (2, 0)]
+
+    def test_events_at_or_after_horizon_are_dropped(self):
+        rank = lambda e: 0
+        trace, _ = _run({"A": [Event(1.0, "x"), Event(10.0, "x")], "B": [Event(12.0, "y")]}, rank, 10.0)
+        assert [e.time for e in trace] == [1.0]
+
+
+class _Zeno:
+    """Predicts an event at the current time, forever."""
+
+    def __init__(self, env_holder) -> None:
+        self.env_holder = env_holder
+
+    def predict(self):
+        t = self.env_holder[0].env.now
+        return (t, Event(t, "z"))
+
+    def wake(self, time):
+        return None
+
+
+def test_zeno_behaviour_is_stopped():
+    holder = []
+    sim = Simulation(10.0, lambda e: {"Z"}, None, lambda e: 0)
+    holder.append(sim)
+    sim.add("Z", _Zeno(holder))
+    with pytest.raises(RuntimeError, match="Zeno"):
+        sim.run()
+    assert len(sim.trace.events) <= Simulation.MAX_EVENTS_AT_ONE_INSTANT + 1
