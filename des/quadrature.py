@@ -21,12 +21,24 @@ def _reference(order: int) -> tuple[np.ndarray, np.ndarray]:
     return x, w
 
 
-GRADING = 0.15 ** np.arange(1, 9)  # geometric mesh towards each end of a mode
+GRADING_RATIO = 0.15  # geometric mesh towards each end of a mode
+GRADING_LEVELS = 8
 
 
-def nodes(a: float, b: float, max_panel: float, order: int = ORDER) -> tuple[np.ndarray, np.ndarray]:
-    """Composite Gauss-Legendre nodes and weights on [a, b] with panels no longer than
-    ``max_panel``, the two end panels refined geometrically (ratio 0.15) towards a and b.
+def _edges(a: float, b: float, max_panel: float, levels: int) -> np.ndarray:
+    """Panel edges on [a, b]: uniform panels no longer than ``max_panel``, the two end panels
+    refined geometrically (ratio 0.15, ``levels`` times) towards a and b."""
+    panels = max(2, int(np.ceil((b - a) / max_panel)))
+    uniform = np.linspace(a, b, panels + 1)
+    h0, h1 = uniform[1] - a, b - uniform[-2]
+    grading = GRADING_RATIO ** np.arange(1, levels + 1)
+    return np.concatenate(([a], a + h0 * grading[::-1], uniform[1:-1], b - h1 * grading, [b]))
+
+
+def nodes(
+    a: float, b: float, max_panel: float, order: int = ORDER, levels: int = GRADING_LEVELS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre nodes and weights on the panels of :func:`_edges`.
 
     A mode ends where a guard reaches zero, and integrands such as log(1 + d^+ prod d^+) (4.15)
     have an endpoint singularity there (d^+ -> 0); geometric grading integrates it to near
@@ -34,10 +46,7 @@ def nodes(a: float, b: float, max_panel: float, order: int = ORDER) -> tuple[np.
     """
     if b <= a:
         return np.empty(0), np.empty(0)
-    panels = max(2, int(np.ceil((b - a) / max_panel)))
-    uniform = np.linspace(a, b, panels + 1)
-    h0, h1 = uniform[1] - a, b - uniform[-2]
-    edges = np.concatenate(([a], a + h0 * GRADING[::-1], uniform[1:-1], b - h1 * GRADING, [b]))
+    edges = _edges(a, b, max_panel, levels)
     x, w = _reference(order)
     half = 0.5 * np.diff(edges)
     mid = 0.5 * (edges[:-1] + edges[1:])
@@ -72,3 +81,53 @@ def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, 
     out = np.empty((ts.size,) + pieces.shape[1:])
     out[order_idx] = np.cumsum(pieces, axis=0)
     return out
+
+
+MIN_SPLIT = 1e-9  # smallest panel the adaptive rule creates, relative to its interval
+MAX_PANELS = 20_000  # a safety net: never more panels than this in one interval
+
+
+def adaptive(
+    f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float, tol: float,
+    levels: int = GRADING_LEVELS, max_rounds: int = 40,
+) -> np.ndarray:
+    """The integral over [a, b] of a vectorized ``f`` (n times -> (n, ...)) to absolute ``tol``.
+
+    Starts from the graded mesh of :func:`nodes` and bisects, all panels at once, every panel
+    whose Gauss-Legendre value differs from the sum over its two halves by more than its share
+    of ``tol`` (or than rounding): for integrands with sharp peaks inside a mode (a path grazing
+    a range circle makes 1/d^+ spike) that a fixed rule would miss.
+    """
+    if b <= a:
+        return np.zeros_like(np.asarray(f(np.array([a])))[0], dtype=float)
+    edges = _edges(a, b, max_panel, levels)
+    lo, hi = edges[:-1], edges[1:]
+    x, w = _reference(ORDER)
+
+    def rule(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        half = 0.5 * (hi - lo)
+        pts = (0.5 * (lo + hi))[:, None] + half[:, None] * x
+        vals = f(pts.ravel())
+        vals = vals.reshape(pts.shape + vals.shape[1:])
+        return np.einsum("gk...,k->g...", vals, w) * half.reshape((-1,) + (1,) * (vals.ndim - 2))
+
+    total = 0.0
+    whole = rule(lo, hi)
+    for _ in range(max_rounds):
+        mid = 0.5 * (lo + hi)
+        left, right = rule(lo, mid), rule(mid, hi)
+        err = np.abs(left + right - whole).reshape(lo.size, -1).max(axis=1)
+        floor = 64 * np.finfo(float).eps * (np.abs(left) + np.abs(right)).reshape(lo.size, -1).max(axis=1)
+        # panels below MIN_SPLIT of the interval are not split again: the graded ends already
+        # resolve the endpoint singularities, and below that width only rounding noise is left
+        done = (err <= np.maximum(tol * (hi - lo) / (b - a), floor)) | (hi - lo <= MIN_SPLIT * (b - a))
+        if lo.size > MAX_PANELS:
+            done[:] = True
+        total = total + (left + right)[done].sum(axis=0)
+        if done.all():
+            return total
+        keep = ~done
+        lo = np.concatenate((lo[keep], mid[keep]))
+        hi = np.concatenate((mid[keep], hi[keep]))
+        whole = np.concatenate((left[keep], right[keep]))
+    return total + whole.sum(axis=0)

@@ -73,13 +73,7 @@ class Objective:
         a = self.alpha
         j1 = a @ X / nz.M_X
         j2 = a @ Y / nz.M_X if self.spec.delivers else np.zeros(X.shape[1])
-        d = np.hypot(S[None, :, :, 0] - self.w[:, None, None, 0], S[None, :, :, 1] - self.w[:, None, None, 1])  # (M, N, n)
-        with np.errstate(divide="ignore"):
-            log_prod = np.log(np.maximum(d - self.r[:, :, None], 0.0)).sum(axis=0)  # (N, n)
-            if self.wB is not None:
-                dB = np.hypot(S[..., 0] - self.wB[0], S[..., 1] - self.wB[1])
-                log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
-        j3 = np.logaddexp(0.0, log_prod).sum(axis=0) / nz.M_I if self.spec.delivers else np.zeros(X.shape[1])
+        j3 = self.idling(S) if self.spec.delivers else np.zeros(X.shape[1])
         aX = a[:, None] * X  # (M, n)
         s2 = np.einsum("jnk,jnk->jn", S, S)
         j4 = np.einsum("in,i,jn->n", aX, self._m0, s2) - 2.0 * np.einsum("in,ik,jnk->n", aX, self._m1, S)
@@ -87,6 +81,16 @@ class Objective:
         if self.base_moments is not None:
             j4 = j4 + np.einsum("i,ijn,jn->n", a, Z, self.base_moments.quadratic(S))
         return np.stack((j1, j2, j3, j4 / nz.M_R))
+
+    def idling(self, S: np.ndarray) -> np.ndarray:
+        """J3(t) (4.15)-(4.16) at n instants from the positions S (N, n, 2), in log-sum form
+        log(1 + prod d^+) = logaddexp(0, sum log d^+) so that it cannot overflow."""
+        d = np.hypot(S[None, :, :, 0] - self.w[:, None, None, 0], S[None, :, :, 1] - self.w[:, None, None, 1])
+        with np.errstate(divide="ignore"):
+            log_prod = np.log(np.maximum(d - self.r[:, :, None], 0.0)).sum(axis=0)  # (N, n)
+            dB = np.hypot(S[..., 0] - self.wB[0], S[..., 1] - self.wB[1])
+            log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
+        return np.logaddexp(0.0, log_prod).sum(axis=0) / self.norm.M_I
 
     def score(self, integrals: np.ndarray, Z_final: np.ndarray) -> dict[str, float]:
         """J and its components from the time integrals of (J1..J4) and Z(T).

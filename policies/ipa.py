@@ -30,8 +30,11 @@ import numpy as np
 
 from des import quadrature
 from des.events import Event
-from models.harvesting import HarvestingSystem, HarvestingView, Mode, Segment
+from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
 from models.motion import CurveMotion
+
+IDLING_LEVELS = 24  # graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
+IDLING_TOL = 1e-10  # absolute tolerance of int dI_j dt per unit time
 
 
 class IPAEstimator:
@@ -104,17 +107,26 @@ class IPAEstimator:
             n = seg.nodes.size
             grad = self._integrand(seg.nodes, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
             self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
+            if s.delivers and self.P:
+                # dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
+                # near the mode's ends, and spikes where a path grazes a range circle inside a
+                # mode: it depends on positions only, so integrate it adaptively
+                def g3(t: np.ndarray) -> np.ndarray:
+                    return sum(self._idling_gradient(j, s.motions[j].position(t), self.ds(j, t))
+                               for j in range(s.N) if self.slices[j] is not None)
+
+                tol = IDLING_TOL * (seg.end - seg.start)
+                self.integrals[2] += quadrature.adaptive(g3, seg.start, seg.end, QUAD_PANEL, tol, levels=IDLING_LEVELS) / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
         self.mode = mode
 
     def _integrand(self, ts, X, Z, dX, dZ, dY) -> np.ndarray:
-        """(dJ1, dJ2, dJ3, dJ4)/dTheta at times ts, shape (4, n, P)."""
+        """(dJ1, dJ2, 0, dJ4)/dTheta at times ts, shape (4, n, P) (dJ3 is integrated apart)."""
         s, obj = self.system, self.system.objective
         nz, a = obj.norm, obj.alpha
         n = ts.size
         g1 = np.einsum("i,inp->np", a, dX) / nz.M_X
         g2 = np.einsum("i,inp->np", a, dY) / nz.M_X if s.delivers else np.zeros((n, self.P))
-        g3 = np.zeros((n, self.P))
         g4 = np.zeros((n, self.P))
         for j in range(s.N):
             S = s.motions[j].position(ts)  # (n, 2)
@@ -128,9 +140,7 @@ class IPAEstimator:
                 QB = obj.base_moments.quadratic(S)
                 dQB = np.einsum("nk,nkp->np", obj.base_moments.gradient(S), ds)
                 g4 += dZB * QB[:, None] + ZB[:, None] * dQB
-            if s.delivers and self.slices[j] is not None:
-                g3 += self._idling_gradient(j, S, ds)
-        return np.stack((g1, g2, g3 / nz.M_I, g4 / nz.M_R))
+        return np.stack((g1, g2, np.zeros((n, self.P)), g4 / nz.M_R))  # dJ3: see _segment
 
     def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray) -> np.ndarray:
         """dI_j/dTheta for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15):
@@ -145,7 +155,7 @@ class IPAEstimator:
         safe = np.where(dplus > 0.0, dplus, 1.0)
         log_p = np.where(idle, np.log(safe).sum(axis=0), -np.inf)
         weight = np.where(idle, 1.0 / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P)
-        unit = rel / d[..., None]
+        unit = rel / np.where(d > 0.0, d, 1.0)[..., None]
         terms = np.einsum("mnk,nkp->mnp", unit / safe[..., None], ds)
         return weight[:, None] * terms.sum(axis=0)
 

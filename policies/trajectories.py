@@ -1,0 +1,63 @@
+"""Parametric trajectory families and their parameter vectors Theta (Section 4.2.1).
+
+A mission's agents that fly closed curves carry Theta = [Theta_1, ..., Theta_N]: an ellipse
+(4.70) has Theta_j = [A, B, a, b, phi]; a Fourier curve (4.74) has Theta_j = [a_1..a_Gx,
+b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies held fixed (their ratio decides whether
+the curve closes) and a_0, b_0 fixed by the base (4.75). Agents on waypoints carry none.
+The layout is the one :class:`policies.ipa.IPAEstimator` uses for its gradient.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from models.motion import curve_shape
+from models.spec import AgentSpec, EllipseSpec, FourierSpec, MissionSpec
+
+
+def agent_theta(agent: AgentSpec) -> np.ndarray:
+    """Theta_j of one agent (empty for waypoints)."""
+    m = agent.motion
+    if isinstance(m, EllipseSpec):
+        return np.array([*m.center, *m.axes, m.orientation], dtype=float)
+    if isinstance(m, FourierSpec):
+        return np.array([*m.a, *m.b, *m.phase_x, *m.phase_y], dtype=float)
+    return np.empty(0)
+
+
+def theta_of(spec: MissionSpec) -> np.ndarray:
+    """Theta of the whole mission, agents in file order."""
+    return np.concatenate([agent_theta(a) for a in spec.agents]) if spec.agents else np.empty(0)
+
+
+def with_agent_theta(agent: AgentSpec, theta: np.ndarray) -> AgentSpec:
+    """The agent flying the curve of its family given by ``theta``; an ellipse's start moves
+    with its rho = 0 point, a Fourier curve's stays at its anchor (the base)."""
+    m = agent.motion
+    theta = [float(x) for x in theta]
+    if isinstance(m, EllipseSpec):
+        motion = EllipseSpec((theta[0], theta[1]), (theta[2], theta[3]), theta[4])
+        start = tuple(float(x) for x in curve_shape(motion, agent.start).point(0.0))
+        return dataclasses.replace(agent, motion=motion, start=start)
+    if isinstance(m, FourierSpec):
+        na, nb = len(m.a), len(m.b)
+        motion = FourierSpec(
+            m.frequency, tuple(theta[:na]), tuple(theta[na : na + nb]),
+            tuple(theta[na + nb : 2 * na + nb]), tuple(theta[2 * na + nb :]),
+        )
+        return dataclasses.replace(agent, motion=motion)
+    return agent
+
+
+def with_theta(spec: MissionSpec, theta: np.ndarray) -> MissionSpec:
+    """The mission with every curve-flying agent's parameters replaced from ``theta``."""
+    agents, k = [], 0
+    for agent in spec.agents:
+        n = agent_theta(agent).size
+        agents.append(with_agent_theta(agent, theta[k : k + n]))
+        k += n
+    if k != np.size(theta):
+        raise ValueError(f"theta: expected {k} parameters, got {np.size(theta)}")
+    return dataclasses.replace(spec, agents=tuple(agents))

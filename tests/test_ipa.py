@@ -1,0 +1,143 @@
+"""IPA gradient against central finite differences of the same sample path (Section 4.3).
+
+Independent evidence: the finite differences re-simulate the perturbed missions from scratch
+(new event times, new modes), the IPA estimator never does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.mission import mission_from_dict
+from models.simulate import simulate
+from policies.ipa import simulate_with_gradient
+from policies.trajectories import theta_of, with_theta
+
+PAIRS = 50
+
+
+def _random_pair(rng: np.random.Generator) -> dict:
+    """A harvesting mission whose curves cross some targets' disks and the base's."""
+    base = rng.uniform(3.5, 6.5, size=2)
+    agents, curve_points = [], []
+    for _ in range(rng.integers(1, 3)):
+        if rng.random() < 0.5:
+            a, b = rng.uniform(1.2, 2.5), rng.uniform(0.5, 1.5)
+            phi = rng.uniform(0.0, np.pi)
+            u = rng.uniform(0.0, 2 * np.pi)  # the base lies near the ellipse at eccentric anomaly u
+            R = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+            center = base - R @ np.array([a * np.cos(u), b * np.sin(u)]) + rng.uniform(-0.1, 0.1, 2)
+            motion = {"kind": "ellipse", "center": center.tolist(), "axes": [a, b], "orientation": phi}
+            rho = np.linspace(0, 2 * np.pi, 400)
+            pts = center + (np.stack((a * np.cos(rho), b * np.sin(rho)), -1) @ R.T)
+        else:
+            na, nb = rng.integers(1, 3), rng.integers(1, 3)
+            motion = {
+                "kind": "fourier", "frequency": [1.0, 1.0],
+                "a": rng.uniform(0.6, 2.0, na).tolist(), "b": rng.uniform(0.6, 2.0, nb).tolist(),
+                "phase_x": rng.uniform(-np.pi, np.pi, na).tolist(), "phase_y": rng.uniform(-np.pi, np.pi, nb).tolist(),
+            }
+            rho = np.linspace(0, 1, 400)
+            ax = base[0] - np.dot(motion["a"], np.sin(motion["phase_x"]))
+            ay = base[1] - np.dot(motion["b"], np.sin(motion["phase_y"]))
+            n_a, n_b = np.arange(1, na + 1), np.arange(1, nb + 1)
+            x = ax + np.sin(2 * np.pi * np.outer(rho, n_a) + motion["phase_x"]) @ motion["a"]
+            y = ay + np.sin(2 * np.pi * np.outer(rho, n_b) + motion["phase_y"]) @ motion["b"]
+            pts = np.stack((x, y), -1)
+        if np.any(pts < 0.2) or np.any(pts > 9.8):
+            return {}
+        agents.append({"speed": 1.0, "deliver_rate": 20.0, "motion": motion})
+        curve_points.append(pts)
+    targets = []
+    pts = np.vstack(curve_points)
+    for _ in range(rng.integers(1, 4)):
+        p = pts[rng.integers(pts.shape[0])] + rng.uniform(-0.25, 0.25, 2)
+        if np.linalg.norm(p - base) < 1.6:
+            continue
+        targets.append({"position": p.tolist(), "range": 0.6, "collect_rate": 5.0,
+                        "initial": float(rng.uniform(0, 2)), "arrival": {"kind": "constant", "rate": 0.5}})
+    if not targets:
+        return {}
+    return {"kind": "harvesting", "horizon": 8.0, "space": [[0, 10], [0, 10]],
+            "base": {"position": base.tolist(), "range": 0.6}, "targets": targets, "agents": agents}
+
+
+def _pairs():
+    rng = np.random.default_rng(2026)
+    out = []
+    while len(out) < PAIRS:
+        data = _random_pair(rng)
+        if not data:
+            continue
+        try:
+            mission = mission_from_dict(data)
+        except ValueError:  # A5 or a curve outside the space: draw again
+            continue
+        if simulate(mission, plot_samples=0).summary["event_counts"]["delta0"] > 0:  # pairs with events
+            out.append(mission)
+    return out
+
+
+def _finite_differences(mission) -> np.ndarray:
+    theta = theta_of(mission)
+    fd = np.empty_like(theta)
+    for k in range(theta.size):
+        h = 1e-6 * max(1.0, abs(theta[k]))
+        up, down = theta.copy(), theta.copy()
+        up[k] += h
+        down[k] -= h
+        fd[k] = (simulate(with_theta(mission, up), plot_samples=0).summary["J"]
+                 - simulate(with_theta(mission, down), plot_samples=0).summary["J"]) / (2 * h)
+    return fd
+
+
+@pytest.fixture(scope="module")
+def gradients():
+    rows = []
+    for mission in _pairs():
+        result, exact = simulate_with_gradient(mission)
+        _, thesis = simulate_with_gradient(mission, exact=False)
+        rows.append((mission, result, exact.gradient(), thesis.gradient(), _finite_differences(mission)))
+    return rows
+
+
+def _relative(est: np.ndarray, fd: np.ndarray) -> np.ndarray:
+    scale = np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max() + 1e-12)
+    return np.abs(est - fd) / scale
+
+
+def test_pairs_have_events_and_both_families(gradients):
+    kinds = {type(a.motion).__name__ for m, *_ in gradients for a in m.agents}
+    assert kinds == {"EllipseSpec", "FourierSpec"}
+    assert all(r.summary["event_counts"]["delta0"] > 0 for _, r, *_ in gradients)
+
+
+def test_ipa_equals_finite_differences(gradients):
+    errors = np.concatenate([_relative(g, fd) for _, _, g, _, fd in gradients])
+    share = float(np.mean(errors <= 1e-3))
+    assert share >= 0.95, f"only {share:.1%} of {errors.size} coordinates within 1e-3"
+
+
+def test_thesis_form_misses_the_phase_sensitivity(gradients):
+    # (A.31) holds rho fixed: exact for translations, wrong for shape parameters that change
+    # the arc length; it must be measurably worse than the exact form on the same pairs
+    exact = np.concatenate([_relative(g, fd) for _, _, g, _, fd in gradients])
+    thesis = np.concatenate([_relative(t, fd) for _, _, _, t, fd in gradients])
+    assert np.median(thesis) > 100 * np.median(exact)
+    assert np.mean(thesis <= 1e-3) < 0.95
+
+
+def test_gradient_is_zero_without_events():
+    # event excitation (Section 3.3): a curve that passes no target and never reaches the base
+    # leaves X', Z', Y' at zero, so dJ1 = dJ2 = 0 (J3, J4 still give a gradient)
+    mission = mission_from_dict({
+        "kind": "harvesting", "horizon": 10.0, "space": [[0, 10], [0, 10]],
+        "base": {"position": [5, 5], "range": 0.3},
+        "targets": [{"position": [9, 9], "range": 0.3, "collect_rate": 5.0, "arrival": {"kind": "constant", "rate": 0.5}}],
+        "agents": [{"deliver_rate": 5.0, "motion": {"kind": "fourier", "frequency": [1, 1], "a": [1.0], "b": [1.0],
+                                                     "phase_x": [0.0], "phase_y": [1.5707963267948966]}}]})
+    result, est = simulate_with_gradient(mission)
+    assert {e for e in result.events.kind} <= {"base+", "base0", "xi+"}
+    assert np.all(est.integrals[0] == 0.0) and np.all(est.integrals[1] == 0.0)
+    assert np.abs(est.gradient()).max() > 0.0
