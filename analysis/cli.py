@@ -72,6 +72,19 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(sim)
     sim.add_argument("--seed", type=_nonnegative_int, metavar="N",
                      help="seed (default: the mission's seed, else 0)")
+    crh = sim.add_argument_group("MRCP controller (missions of kind mrcp only)")
+    crh.add_argument("--policy", metavar="NAME",
+                     help="controller by name (default: crh, the new CRH of thesis Section 2.4)")
+    crh.add_argument("--lookahead", type=_positive_int, metavar="K",
+                     help="look-ahead steps K of Algorithm 2 (default 1)")
+    crh.add_argument("--gamma", type=_unit_float, metavar="G",
+                     help="sparsity weight gamma of (2.17), in [0, 1] (default 0)")
+    crh.add_argument("--delta", type=_half_float, metavar="D",
+                     help="cooperation level Delta of (2.11), in [0, 0.5) (default 0)")
+    crh.add_argument("--replan", choices=("event", "time"),
+                     help="re-solve at events (default) or every --period time units")
+    crh.add_argument("--period", type=_positive_float, metavar="P",
+                     help="re-solve period of --replan time (required there)")
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
@@ -112,8 +125,16 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 # --- commands -----------------------------------------------------------------------------------
 
 
+CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period")
+
+
 def _simulate(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
+    if mission.kind == "mrcp":
+        return _simulate_mrcp(args, mission)
+    for option in CRH_OPTIONS:
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{option}: only applies to missions of kind mrcp")
     engine, dt = _engine(args)
     seed = _seed(args.seed, mission)
     _check_out(args.out)
@@ -130,6 +151,44 @@ def _simulate(args: argparse.Namespace) -> int:
     s = result.summary
     print(f"{args.out}: J={s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
           f"{len(result.events)} events, {s['wall_time_s']:.3f} s")
+    return 0
+
+
+def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
+    """``simulate`` for an MRCP mission: the controller named by ``--policy`` with its options;
+    writes events.csv, summary.json and trajectories.png."""
+    if args.engine != "event" or args.dt is not None:
+        raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
+                         "controller is --replan time --period P)")
+    if args.replan == "time" and args.period is None:
+        raise UsageError("--period: required with --replan time (a period > 0)")
+    if args.period is not None and args.replan != "time":
+        raise UsageError("--period: only applies to --replan time")
+    from policies import make_policy, policy_names
+
+    name = args.policy or "crh"
+    if name not in policy_names():
+        raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(policy_names())}")
+    params = {key: getattr(args, key) for key in ("lookahead", "gamma", "delta", "replan", "period")
+              if getattr(args, key) is not None}
+    policy = make_policy(name, **params)
+    seed = _seed(args.seed, mission)
+    _check_out(args.out)
+    from analysis.plots_mrcp import plot_mrcp_trajectories
+    from analysis.report import write_frame_csv, write_json
+    from models.mrcp import run_mrcp
+
+    with _staged(args.out) as tmp:
+        result = run_mrcp(mission, policy, seed=seed)
+        summary = {**result.summary, "policy": name, "params": params}
+        write_frame_csv(result.events, tmp / "events.csv")
+        write_json(summary, tmp / "summary.json")
+        plot_mrcp_trajectories([(result, mission.name or "mission")], tmp / "trajectories.png",
+                               columns=1)
+    s = result.summary
+    print(f"{args.out}: total reward {s['total_reward']:.6g}, {s['collected']} of {s['targets']} "
+          f"targets, mission time {s['mission_time']:.6g}, {s['replans']} decisions, "
+          f"{s['wall_time_s']:.3f} s")
     return 0
 
 
@@ -318,6 +377,30 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _unit_float(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text!r}")
+    return value
+
+
+def _half_float(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 <= value < 0.5:
+        raise argparse.ArgumentTypeError(f"must be in [0, 0.5), got {text!r}")
+    return value
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return value
 
 

@@ -240,3 +240,6 @@ def case_ii(out_dir: Path, quick: bool) -> ExperimentOutput:
 def case_iii(out_dir: Path, quick: bool) -> ExperimentOutput:
     """Thesis Section 4.4, Case III."""
     return run_case("case-iii", out_dir, stochastic=True)
+
+# Chapter 2 experiments register themselves on import (they need the names above).
+from analysis import experiments_mrcp  # noqa: E402,F401

@@ -1,6 +1,7 @@
 """Exact event times: closed forms where they exist, safe bracketing otherwise.
 
-No guard is ever sampled on a fixed step. Three tools:
+No guard is ever sampled on a fixed step. Three tools (and :func:`disk_entries`, the vectorized
+entry times of one straight leg into many disks):
 
 * :func:`disk_interval` solves a straight leg's distance guard ``|p + u t - w| = r`` in closed
   form (a quadratic), so even a chord 1e-4 long through a disk gives both crossings.
@@ -41,6 +42,29 @@ def disk_interval(p: np.ndarray, u: np.ndarray, w: np.ndarray, r: float) -> tupl
     t1, t2 = q / a, c / q if q != 0.0 else -b / a
     return (min(t1, t2), max(t1, t2))
 
+
+
+def disk_entries(p: np.ndarray, u: np.ndarray, w: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """For each disk (w[k], r[k]), the first time t >= 0 at which ``p + u t`` is in it, or inf.
+
+    The vectorized entry half of :func:`disk_interval`: 0 for a point already inside (or on the
+    boundary), otherwise the smaller root of |p + u t - w|^2 = r^2 in the cancellation-free form
+    c / (-b + sqrt(b^2 - a c)) (product of the roots c / a), for a line that approaches the disk
+    (b < 0) and cuts it (b^2 > a c). The discriminant is computed as a r^2 - (d x u)^2, which is
+    the same number without cancellation, so a leg aimed at a disk of radius 1e-9 of the
+    distance still hits it. ``w`` is (m, 2), ``r`` is (m,).
+    """
+    d = p[None, :] - w
+    c = np.einsum("ij,ij->i", d, d) - r * r
+    a = float(u @ u)
+    b = d @ u
+    cross = d[:, 0] * u[1] - d[:, 1] * u[0]
+    disc = a * r * r - cross * cross
+    out = np.full(c.shape, np.inf)
+    hit = (c > 0.0) & (b < 0.0) & (disc > 0.0) if a > 0.0 else np.zeros(c.shape, bool)
+    out[hit] = c[hit] / (-b[hit] + np.sqrt(disc[hit]))
+    out[c <= 0.0] = 0.0
+    return out
 
 def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7) -> np.ndarray:
     """Real roots in [0, period) of g(u) = sum_k coef[k] e^{i k (2 pi u / period)}, k = -K..K.

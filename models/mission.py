@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,6 +42,9 @@ from models.spec import (
     WaypointsSpec,
 )
 
+if TYPE_CHECKING:
+    from models.mrcp_spec import MrcpMissionSpec
+
 __all__ = [
     "MissionError", "mission_from_dict", "load_mission", "mission_to_dict", "dump_toml",
     "validate", "MISSION_KINDS", "ARRIVAL_KINDS", "MOTION_KINDS",
@@ -50,7 +53,7 @@ __all__ = [
     "WaypointsSpec", "EllipseSpec", "FourierSpec",
 ]
 
-MISSION_KINDS = ("harvesting", "collection")
+MISSION_KINDS = ("harvesting", "collection", "mrcp")
 
 _MISSION_KEYS = ("name", "kind", "horizon", "space", "q", "seed", "base", "targets", "agents",
                  "extra")
@@ -417,13 +420,18 @@ def _agent(value: object, where: str, kind: str, space: _Space,
     return AgentSpec(start, speed, motion, deliver_rate)
 
 
-def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec:
+def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     """Check plain mission data (parsed TOML, or the same structure written in Python) and
     convert it to a :class:`MissionSpec`: ints become floats, arrays become tuples, defaults
     are filled in, curve starts are derived. Raises :class:`MissionError` at the first problem.
     The format is specified in ``docs/mission-format.md``."""
+    kind = _choice(_required(_table(data, "mission"), "kind", ""), "kind", MISSION_KINDS,
+                   "mission kind")
+    if kind == "mrcp":
+        from models.mrcp_spec import mrcp_from_dict  # it builds on this module's helpers
+
+        return mrcp_from_dict(data)
     table = _fields(_table(data, "mission"), "", _MISSION_KEYS)
-    kind = _choice(_required(table, "kind", ""), "kind", MISSION_KINDS, "mission kind")
     name = table.get("name", "")
     if not isinstance(name, str):
         raise MissionError("name", f"must be a string, got {_show(name)}")
@@ -451,7 +459,7 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec:
                        extra=extra)
 
 
-def load_mission(path: str | os.PathLike[str]) -> MissionSpec:
+def load_mission(path: str | os.PathLike[str]) -> MissionSpec | MrcpMissionSpec:
     """Read and validate a TOML mission file. ``name`` defaults to the file's stem. Unreadable
     files and TOML syntax errors raise :class:`MissionError` too (field: the file, with
     ``:line:column`` when the TOML decoder gives one)."""
@@ -478,7 +486,7 @@ def load_mission(path: str | os.PathLike[str]) -> MissionSpec:
     return mission_from_dict(data)
 
 
-def validate(spec: MissionSpec) -> MissionSpec:
+def validate(spec: MissionSpec | MrcpMissionSpec) -> MissionSpec | MrcpMissionSpec:
     """Run the file checks on a spec built in Python; return it normalized (ints as floats,
     sequences as tuples, curve starts filled in). Raises :class:`MissionError`."""
     return mission_from_dict(mission_to_dict(spec))
@@ -553,10 +561,14 @@ def _agent_to_dict(agent: object, where: str) -> dict[str, Any]:
             "motion": _motion_to_dict(agent.motion, f"{where}.motion")}
 
 
-def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
+def mission_to_dict(spec: MissionSpec | MrcpMissionSpec) -> dict[str, Any]:
     """The plain-data form of ``spec`` (lists, floats, tables), the inverse of
     :func:`mission_from_dict`. Every field is written explicitly, except ``name`` when empty and
     fields that are None. Raises :class:`MissionError` if a record has the wrong type."""
+    if getattr(spec, "kind", None) == "mrcp":
+        from models.mrcp_spec import mrcp_to_dict
+
+        return mrcp_to_dict(spec)
     spec = _record(spec, MissionSpec, "mission")
     out: dict[str, Any] = {}
     if spec.name != "":
@@ -620,7 +632,7 @@ def _is_table_array(value: Any) -> bool:
     return isinstance(value, list) and bool(value) and all(isinstance(v, Mapping) for v in value)
 
 
-def dump_toml(spec: MissionSpec) -> str:
+def dump_toml(spec: MissionSpec | MrcpMissionSpec) -> str:
     """The mission as a TOML document that :func:`load_mission` reads back to an equal spec:
     top-level values, then ``[base]``, ``[[targets]]``, ``[[agents]]`` and ``[extra]``, with
     ``arrival`` and ``motion`` as inline tables. The spec is written as is, not validated."""

@@ -1,6 +1,40 @@
 """Policies: plug-ins that listen to simulation events and decide (DESIGN.md section 4).
 
-Feedback controllers (CRH), open-loop plans (PSH, parametric trajectories), estimators (IPA) and
-the TPBVP solver arrive in later issues; they will register by name through the ``edmas.policies``
-entry-point group.
+``make_policy(name, **params)`` builds a registered policy by name; ``POLICIES`` lists the
+names. Built in: ``crh``, the new CRH controller of thesis Section 2.4 (:mod:`policies.crh`).
+Register another (e.g. ``crh-original``) with :func:`register_policy`.
 """
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+POLICIES: dict[str, Callable[..., Any]] = {}
+
+
+def register_policy(name: str, factory: Callable[..., Any]) -> None:
+    """Add a policy factory under ``name`` (unique)."""
+    if name in POLICIES:
+        raise ValueError(f"policy {name!r} is already registered")
+    POLICIES[name] = factory
+
+
+def make_policy(name: str, **params: Any) -> Any:
+    """A new policy ``name`` with the given parameters; ``KeyError`` for an unknown name."""
+    if name not in POLICIES:
+        _builtin()
+    return POLICIES[name](**params)
+
+
+def policy_names() -> list[str]:
+    """The names of the registered policies (the built-in ones included)."""
+    _builtin()
+    return sorted(POLICIES)
+
+
+def _builtin() -> None:
+    if "crh" not in POLICIES:
+        from policies.crh import Crh
+
+        register_policy("crh", Crh)

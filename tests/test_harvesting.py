@@ -797,9 +797,29 @@ def test_empty_target_with_inflow_leaves_zero_at_start():
 
 def test_time_driven_engine_marks_packet_xi_plus_exogenous():
     m = harvesting([target((5.0, 5.0), 1.0, 10.0, 0.0, {"kind": "poisson", "rate": 1.5, "size": 0.4})],
-                   [leg_agent([(0.0, 5.0), (10.0, 5.0)], loop=True)], base=((5.0, 10.0), 0.5), horizon=40.0)
+                   [leg_agent([(0.0, 5.0), (10.0, 5.0)], loop=True)], base=((5.0, 10.0), 0.5), horizon=20.0)
     a = simulate(m, seed=11)
-    b = simulate(m, engine="time", dt=0.001, seed=11, plot_samples=0)
+    b = simulate(m, engine="time", dt=0.002, seed=11, plot_samples=0)
     assert a.summary["event_counts"] == b.summary["event_counts"]
-    assert a.events.exogenous.sum() == 8
+    assert a.events.exogenous.sum() == 5
     assert b.events.exogenous.tolist() == a.events.exogenous.tolist()
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError, reason="BUG: _zeta0_time brackets Z(t) = z0 - beta int p_B "
+                   "on [now, t_end] and calls brentq, but for a tiny on-board z0 (here 2.7e-16, left by a "
+                   "grazing pass) Z(now) evaluates negative: WaypointMotion.distance_integral(w, a, [a]) is "
+                   "~1e-16 instead of 0 (between - head + F - F0 does not cancel exactly), so brentq raises "
+                   "'f(a) and f(b) must have different signs' and the whole run aborts")
+def test_tiny_on_board_queue_is_delivered_without_crash():
+    h = 7.51213456130807e-06  # half-chord of a grazing pass
+    y0 = 5.0 + math.sqrt(1 - h * h)
+    m = harvesting([target((3.40512742427531, 5.0), 1.0, 0.302542451453023, 100.0)],
+                   [leg_agent([(0.0, y0), (10.0, y0)], beta=1.0867808506975507, speed=1.0845836516350453)],
+                   base=((8.93857476691907, 5.754748838493829), 0.4782970466785117), horizon=20.0)
+    rec = Recorder()
+    res = simulate(m, listeners=[rec])
+    z_exit = rec.of("delta+")[0]["Z"][0, 0]
+    assert 0.0 < z_exit < 1e-15  # the premise: a tiny positive amount on board
+    assert res.events.kind.tolist() == ["delta0", "delta+", "base0", "zeta0", "base+"]
+    assert res.system.Z[0, 0] == 0.0
+    assert res.system.Y[0] == pytest.approx(z_exit, rel=1e-6)

@@ -437,6 +437,26 @@ class TestKernelTieOrder:
         trace, _ = _run(scripts, harvesting_rank)
         assert [(e.target, e.agent) for e in trace] == [(0, 0), (0, 1), (1, 3), (2, 0)]
 
+    def test_caused_event_comes_after_its_cause(self):
+        # B has nothing to predict until A's event happens; then it predicts an event at the same
+        # instant with a *smaller* rank: it still comes after its cause
+        model = _FakeModel()
+        a, b = _Scripted([Event(1.0, "cause")]), _Scripted([])
+        model.components.update(A=a, B=b)
+
+        def apply(event):
+            keys = model.apply(event)
+            if event.kind == "cause":
+                b.pending.append(Event(1.0, "effect"))
+                keys = keys | {"B"}
+            return keys
+
+        sim = Simulation(10.0, apply, None, lambda e: {"cause": 5, "effect": 0}[e.kind])
+        sim.add("A", a)
+        sim.add("B", b)
+        sim.run()
+        assert [(e.time, e.kind) for e in sim.trace.events] == [(1.0, "cause"), (1.0, "effect")]
+
     def test_events_at_or_after_horizon_are_dropped(self):
         rank = lambda e: 0
         trace, _ = _run({"A": [Event(1.0, "x"), Event(10.0, "x")], "B": [Event(12.0, "y")]}, rank, 10.0)

@@ -1,0 +1,153 @@
+"""Chapter 2 experiments: ``table-2.1`` (the CRH controller as a TSP heuristic, Sections 2.6-2.7).
+
+Registered in the registry of :mod:`analysis.experiments`, which imports this module at its end.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.experiments import ExperimentError, ExperimentOutput, register
+from analysis.report import markdown_table
+
+TABLE_2_1_INSTANCES = ("att48", "eil51", "berlin52", "st70", "eil76", "pr76", "rat99", "rd100",
+                       "kroA100", "kroB100", "kroC100")
+TSPLIB_OPTIMA = {"rat99": 1211.0, "kroB100": 22141.0}
+"""Published TSPLIB optima of the instances without a ``.opt.tour`` (Reinelt 1991); the others
+are measured by edmas from their ``.opt.tour``."""
+
+THESIS_TABLE_2_1 = {  # optimal, two-step, three-step, limited range, minimum error %
+    "att48": (33522, 38011, 37492, 41112, 11.8), "eil51": (426, 547, 480, 507, 12.6),
+    "berlin52": (7542, 8713, 8713, 8137, 7.8), "st70": (675, 840, 818, 816, 20.8),
+    "eil76": (538, 633, 635, 655, 17.6), "pr76": (108159, 146980, 131678, 146944, 21.7),
+    "rat99": (1211, 1451, 1470, 1591, 19.8), "rd100": (7910, 9529, 9123, 9618, 15.3),
+    "kroA100": (21282, 25871, 24795, 23782, 11.7), "kroB100": (22141, 28093, 27415, 28581, 23.8),
+    "kroC100": (20749, 24603, 25561, 26171, 18.5),
+}
+SENSING_FRACTION = 0.2
+"""Section 2.7: the limited-range agent senses 20% of the mission space's larger side."""
+
+
+def tsplib_dir() -> Path:
+    """The TSPLIB folder: ``$EDMAS_TSPLIB``, else ``../shared/tsplib`` beside the working folder
+    or the source tree."""
+    candidates = [Path(os.environ["EDMAS_TSPLIB"])] if "EDMAS_TSPLIB" in os.environ else []
+    candidates += [root.parent / "shared" / "tsplib"
+                   for root in (Path.cwd(), Path(__file__).resolve().parents[1])]
+    for folder in candidates:
+        if (folder / "att48.tsp").is_file():
+            return folder
+    raise ExperimentError("tsplib: no TSPLIB folder (set EDMAS_TSPLIB or provide "
+                          "../shared/tsplib with att48.tsp ...)")
+
+
+def crh_tour(instance: Any, lookahead: int, sensing: float | None = None) -> tuple[np.ndarray, Any]:
+    """Run the new CRH (gamma = 0) on the instance's mission (Section 2.6); return the closed
+    tour as node indexes (node 0 first) and the run."""
+    from models.mrcp import run_mrcp
+    from models.tsplib import tsp_mission
+    from policies.crh import Crh
+
+    run = run_mrcp(tsp_mission(instance, sensing), Crh(lookahead=lookahead, gamma=0.0))
+    return np.array([0] + [i + 1 for i in run.summary["tours"][0]]), run
+
+
+def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[tuple[Any, str]]]:
+    """Table 2.1's row(s) for one instance: att48 gives an EUC_2D row (the thesis's metric)
+    and an ATT row (TSPLIB's), measured on the same tours."""
+    from models.tsplib import distance_matrix, is_closed_tour, read_tour, read_tsp, tour_length
+    from policies.tsp_reference import nearest_neighbour, two_opt
+
+    started = time.perf_counter()
+    instance = read_tsp(folder / f"{name}.tsp")
+    n = instance.dimension
+    side = float(np.ptp(instance.coords, axis=0).max())
+    tours, runs = {}, {}
+    for key, k, sensing in (("crh_2step", 2, None), ("crh_3step", 3, None),
+                            ("limited_2step", 2, SENSING_FRACTION * side),
+                            ("limited_3step", 3, SENSING_FRACTION * side)):
+        tours[key], runs[key] = crh_tour(instance, k, sensing)
+        if not is_closed_tour(tours[key], n):
+            raise RuntimeError(f"{name}: {key} tour is not a closed tour through every city")
+    wall = time.perf_counter() - started
+    metrics = ["EUC_2D", "ATT"] if instance.edge_weight_type == "ATT" else ["EUC_2D"]
+    rows = []
+    for metric in metrics:
+        D = distance_matrix(instance, metric)
+        opt_file = folder / f"{name}.opt.tour"
+        optimal = tour_length(D, read_tour(opt_file)) if opt_file.is_file() else TSPLIB_OPTIMA[name]
+        lengths = {key: tour_length(D, tour) for key, tour in tours.items()}
+        limited = min(lengths["limited_2step"], lengths["limited_3step"])
+        best = min(lengths["crh_2step"], lengths["crh_3step"], limited)
+        nn = nearest_neighbour(D)
+        thesis = THESIS_TABLE_2_1[name] if metric == "EUC_2D" else (np.nan,) * 5
+        rows.append({
+            "instance": name if len(metrics) == 1 else f"{name} ({metric})",
+            "optimal": optimal, "crh_2step": lengths["crh_2step"],
+            "crh_3step": lengths["crh_3step"], "limited_range": limited,
+            "min_error_pct": 100.0 * (best - optimal) / optimal,
+            "nearest_neighbour": tour_length(D, nn), "nn_2opt": tour_length(D, two_opt(D, nn)),
+            "metric": metric, "optimal_from": "opt.tour" if opt_file.is_file() else "TSPLIB table",
+            "replans_3step": runs["crh_3step"].summary["replans"], "wall_time_s": wall,
+            "thesis_optimal": thesis[0], "thesis_crh_2step": thesis[1],
+            "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
+            "thesis_min_error_pct": thesis[4],
+        })
+    figures = [(runs["crh_3step"], f"{name}: 3-step, {tour_length(distance_matrix(instance, 'EUC_2D'), tours['crh_3step']):.0f}")]
+    return rows, figures
+
+
+@register("table-2.1", "CRH as a TSP heuristic on TSPLIB instances (thesis Table 2.1, "
+          "Sections 2.6-2.7)")
+def table_2_1(out_dir: Path, quick: bool) -> ExperimentOutput:
+    """Thesis Table 2.1. ``quick``: the three smallest instances."""
+    from analysis.plots_mrcp import plot_mrcp_trajectories
+
+    folder = tsplib_dir()
+    names = TABLE_2_1_INSTANCES[:3] if quick else TABLE_2_1_INSTANCES
+    started = time.perf_counter()
+    rows, runs = [], []
+    for name in names:
+        r, f = table_2_1_row(name, folder)
+        rows += r
+        runs += f
+    wall = time.perf_counter() - started
+    table = pd.DataFrame(rows)
+    figure = "table-2.1-tours.png"
+    plot_mrcp_trajectories(runs, out_dir / figure)
+    euc = table[table["metric"] == "EUC_2D"]
+    ours = euc["min_error_pct"]
+    theirs = euc["thesis_min_error_pct"]
+    at_or_under = int((ours <= theirs + 1e-9).sum())
+    body = f"""\
+One agent at speed 1 starts and ends at city 1 (the base); every other city is a target of
+reward 1 with a linear discount (alpha = 1) whose deadline, n times the bounding-box diagonal,
+exceeds any tour; gamma = 0, capture radius 0. The new CRH (Section 2.4) with two- and
+three-step look-ahead (event-driven), and a limited-range agent that senses
+{SENSING_FRACTION:.0%} of the larger side of the bounding box (best of 2- and 3-step; it
+searches the nearest unsensed part of the space when it knows no target). Lengths are the
+closed tours' TSPLIB lengths (EUC_2D; att48 also under ATT, TSPLIB's own metric, whose
+optimum is 10628 — the thesis's 33522 is the EUC_2D length of that tour).
+
+`optimal` is measured by edmas from the instance's `.opt.tour` where TSPLIB gives one (rat99,
+kroB100: TSPLIB's published optimum). `nearest_neighbour` and `nn_2opt` are reference tours
+computed by edmas. Columns `thesis_*` are the thesis's Table 2.1, for reference only; the runs
+are deterministic, and differences from the thesis are expected (its implementation details,
+such as capture radius and tie rules, are not given).
+
+Mean minimum error (EUC_2D rows): **edmas {ours.mean():.2f}%**, thesis {theirs.mean():.2f}%;
+instances at or under the thesis's minimum error: {at_or_under} of {len(euc)}.
+Every CRH tour was checked to be a closed tour through every city once.
+Wall time of the whole table: {wall:.1f} s.
+
+{markdown_table(table)}
+
+![{figure}]({figure})
+"""
+    return ExperimentOutput(table=table, markdown=body, figures=[figure])

@@ -1,0 +1,222 @@
+"""Maximum reward collection missions (thesis Chapter 2): records, and their plain-data form.
+
+A mission of ``kind = "mrcp"`` is read by :func:`models.mission.mission_from_dict`, which hands
+the table to :func:`mrcp_from_dict`; the format is in ``docs/mission-format.md`` (section "MRCP
+missions"). Errors are :class:`models.mission.MissionError` naming the field, as for the other
+kinds. The helpers that check single values are the ones of :mod:`models.mission`, so every
+rule (finite numbers, points inside the space, unknown keys) is written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from models.mission import (
+    MissionError,
+    _fields,
+    _inside,
+    _nonnegative,
+    _number,
+    _pair,
+    _positive,
+    _required,
+    _seed,
+    _show,
+    _space,
+    _table,
+    _tables,
+)
+from models.spec import Point
+
+_KEYS = ("name", "kind", "horizon", "space", "beta", "seed", "base", "targets", "agents",
+         "arrivals")
+_TARGET_KEYS = ("position", "reward", "deadline", "alpha", "radius", "appears")
+_AGENT_KEYS = ("start", "speed", "sensing", "fails")
+_ARRIVAL_KEYS = ("rate", "reward", "deadline", "alpha", "radius", "until")
+
+
+@dataclass(frozen=True)
+class RewardTargetSpec:
+    """Target i: position y_i, initial reward lambda_i, deadline D_i, linear decline alpha_i of
+    the discount (2.1), capture radius s_i, and the time it appears (0: known at the start)."""
+
+    position: Point
+    reward: float
+    deadline: float
+    alpha: float = 1.0
+    radius: float = 0.0
+    appears: float = 0.0
+
+
+@dataclass(frozen=True)
+class RewardAgentSpec:
+    """Agent j: start x_j(0), speed V_j, sensing range (None: it knows every target that has
+    appeared) and the time it fails (None: never), an exogenous event."""
+
+    start: Point
+    speed: float = 1.0
+    sensing: float | None = None
+    fails: float | None = None
+
+
+@dataclass(frozen=True)
+class RewardArrivalSpec:
+    """Random targets: Poisson arrival times of ``rate``, positions uniform in the space, reward
+    uniform on ``reward = [lo, hi]``, deadline uniform on ``deadline = [lo, hi]``; arrivals stop
+    at ``until`` (default: the mission horizon)."""
+
+    rate: float
+    reward: tuple[float, float]
+    deadline: tuple[float, float]
+    alpha: float = 1.0
+    radius: float = 0.0
+    until: float | None = None
+
+
+@dataclass(frozen=True)
+class MrcpMissionSpec:
+    """A whole MRCP mission. ``horizon`` is the mission deadline T (None: open-ended, it ends
+    when every target is collected and every agent is back at the base). ``beta`` is the
+    exponential decline of (2.1) after the deadline."""
+
+    space: tuple[Point, Point]
+    base: Point
+    targets: tuple[RewardTargetSpec, ...]
+    agents: tuple[RewardAgentSpec, ...]
+    horizon: float | None = None
+    beta: float = 0.0
+    arrivals: RewardArrivalSpec | None = None
+    name: str = ""
+    seed: int | None = None
+    kind: str = "mrcp"
+
+    @property
+    def M(self) -> int:
+        return len(self.targets)
+
+    @property
+    def N(self) -> int:
+        return len(self.agents)
+
+
+def _interval(value: object, where: str) -> tuple[float, float]:
+    low, high = _pair(value, where)
+    _positive(low, f"{where}[0]")
+    if high < low:
+        raise MissionError(where, f"needs lo <= hi, got [{low!r}, {high!r}]")
+    return (low, high)
+
+
+def _alpha(table: Mapping[str, Any], where: str) -> float:
+    alpha = _number(table.get("alpha", 1.0), f"{where}.alpha")
+    if not 0.0 <= alpha <= 1.0:
+        raise MissionError(f"{where}.alpha", f"must be in [0, 1] so that phi stays in [0, 1], "
+                                             f"got {alpha!r}")
+    return alpha
+
+
+def _target(value: object, where: str, space: Any) -> RewardTargetSpec:
+    table = _fields(value, where, _TARGET_KEYS)
+    return RewardTargetSpec(
+        position=_inside(_required(table, "position", where), f"{where}.position", space),
+        reward=_positive(_required(table, "reward", where), f"{where}.reward"),
+        deadline=_positive(_required(table, "deadline", where), f"{where}.deadline"),
+        alpha=_alpha(table, where),
+        radius=_nonnegative(table.get("radius", 0.0), f"{where}.radius"),
+        appears=_nonnegative(table.get("appears", 0.0), f"{where}.appears"))
+
+
+def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
+    table = _fields(value, where, _AGENT_KEYS)
+    sensing = table.get("sensing")
+    fails = table.get("fails")
+    return RewardAgentSpec(
+        start=_inside(_required(table, "start", where), f"{where}.start", space),
+        speed=_positive(table.get("speed", 1.0), f"{where}.speed"),
+        sensing=None if sensing is None else _positive(sensing, f"{where}.sensing"),
+        fails=None if fails is None else _nonnegative(fails, f"{where}.fails"))
+
+
+def _arrivals(value: object, horizon: float | None) -> RewardArrivalSpec:
+    table = _fields(value, "arrivals", _ARRIVAL_KEYS)
+    until = table.get("until")
+    until = None if until is None else _positive(until, "arrivals.until")
+    if until is None and horizon is None:
+        raise MissionError("arrivals.until", "is required when the mission has no horizon "
+                                             "(else targets would arrive for ever)")
+    return RewardArrivalSpec(
+        rate=_nonnegative(_required(table, "rate", "arrivals"), "arrivals.rate"),
+        reward=_interval(_required(table, "reward", "arrivals"), "arrivals.reward"),
+        deadline=_interval(_required(table, "deadline", "arrivals"), "arrivals.deadline"),
+        alpha=_alpha(table, "arrivals"),
+        radius=_nonnegative(table.get("radius", 0.0), "arrivals.radius"),
+        until=until)
+
+
+def mrcp_from_dict(data: Mapping[str, Any]) -> MrcpMissionSpec:
+    """Check plain MRCP mission data and convert it; raises :class:`MissionError`."""
+    table = _fields(_table(data, "mission"), "", _KEYS, " for kind 'mrcp'")
+    name = table.get("name", "")
+    if not isinstance(name, str):
+        raise MissionError("name", f"must be a string, got {_show(name)}")
+    horizon = _positive(table["horizon"], "horizon") if "horizon" in table else None
+    space = _space(_required(table, "space", ""))
+    base = _fields(_required(table, "base", ""), "base", ("position",))
+    position = _inside(_required(base, "position", "base"), "base.position", space)
+    targets = tuple(_target(item, f"targets[{i}]", space)
+                    for i, item in enumerate(table.get("targets", [])))
+    agents = tuple(_agent(item, f"agents[{j}]", space)
+                   for j, item in enumerate(_tables(_required(table, "agents", ""), "agents")))
+    arrivals = _arrivals(table["arrivals"], horizon) if "arrivals" in table else None
+    if not targets and arrivals is None:
+        raise MissionError("targets", "needs at least one entry (or an [arrivals] table)")
+    return MrcpMissionSpec(
+        space=((space.xmin, space.xmax), (space.ymin, space.ymax)), base=position,
+        targets=targets, agents=agents, horizon=horizon,
+        beta=_nonnegative(table.get("beta", 0.0), "beta"), arrivals=arrivals, name=name,
+        seed=_seed(table["seed"]) if "seed" in table else None)
+
+
+def _drop_none(record: Any, keys: tuple[str, ...]) -> dict[str, Any]:
+    out = {}
+    for key in keys:
+        value = getattr(record, key)
+        if value is not None:
+            out[key] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def mrcp_to_dict(spec: MrcpMissionSpec) -> dict[str, Any]:
+    """The plain-data form of ``spec`` (the inverse of :func:`mrcp_from_dict`)."""
+    out: dict[str, Any] = {}
+    if spec.name:
+        out["name"] = spec.name
+    out["kind"] = "mrcp"
+    if spec.horizon is not None:
+        out["horizon"] = spec.horizon
+    out.update(space=[list(spec.space[0]), list(spec.space[1])], beta=spec.beta)
+    if spec.seed is not None:
+        out["seed"] = spec.seed
+    out["base"] = {"position": list(spec.base)}
+    if spec.arrivals is not None:
+        out["arrivals"] = _drop_none(spec.arrivals, _ARRIVAL_KEYS)
+    out["targets"] = [_drop_none(t, _TARGET_KEYS) for t in spec.targets]
+    out["agents"] = [_drop_none(a, _AGENT_KEYS) for a in spec.agents]
+    return out
+
+
+def discount(t: Any, alpha: Any, deadline: Any, beta: float) -> Any:
+    """phi_i(t) of (2.1): 1 - alpha_i t / D_i for t <= D_i, (1 - alpha_i) e^{-beta (t - D_i)}
+    after; ``t`` is the time since the target appeared (vectorized over numpy arrays)."""
+    t = np.asarray(t, dtype=float)
+    linear = 1.0 - alpha * t / deadline
+    late = (1.0 - alpha) * np.exp(-beta * np.maximum(t - deadline, 0.0))
+    return np.where(t <= deadline, linear, late)
+
+
+__all__ = ["RewardTargetSpec", "RewardAgentSpec", "RewardArrivalSpec", "MrcpMissionSpec",
+           "mrcp_from_dict", "mrcp_to_dict", "discount"]

@@ -1,0 +1,328 @@
+"""The new cooperative receding-horizon (CRH) controller of thesis Section 2.4.
+
+At each decision time t_k the controller solves P_k (2.7) over the finite joint heading set V_k
+(2.33)-(2.34): every working agent heads to the crossing point C_{l,j} (2.22) of one of its
+active targets (2.19), found by Lemma 2.1; joint controls that send two agents to the same
+active target are skipped (Section 2.9). A control is scored by its immediate reward J_I (2.15)
+plus the reward-to-go: the aggregate J_A (2.29) of each agent's greedy travel-cost tour
+(2.25)-(2.28) over its relative-proximity partition (2.24), after ``lookahead`` levels of the
+look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step controller (2.32)).
+
+The chosen headings are held for the action horizon h_k (2.22): until the first
+multiple-immediate-target event, or H_k, or an earlier event (a collection, a new or newly
+sensed target, a failure), which all trigger a new decision. With ``replan = "time"`` the
+controller instead re-solves every ``period`` time units and at no other event (the
+time-driven variant). Reconstruction choices are listed in ``docs/mrcp.md``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from des.events import Event
+from des.kernel import Simulation
+from models.mrcp import MrcpSystem, MrcpView
+from models.mrcp_spec import discount
+from policies.crh_terms import (
+    active_targets,
+    crossing_points,
+    distances,
+    multiple_immediate_target_time,
+    partition,
+    planning_horizon,
+    sparsity,
+)
+
+REPLAN_MODES = ("event", "time")
+EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
+                            "multiple-immediate-target", "horizon"})
+
+
+@dataclass(frozen=True)
+class CrhParams:
+    """``lookahead`` K of Algorithm 2; ``gamma`` and ``neighbours`` (K nearest targets) of the
+    sparsity factor (2.17); ``delta`` (Delta) and ``b`` of the relative proximity (2.9)-(2.11);
+    ``replan`` "event" (default) or "time" with its ``period``."""
+
+    lookahead: int = 1
+    gamma: float = 0.0
+    neighbours: int = 3
+    delta: float = 0.0
+    b: int = 2
+    replan: str = "event"
+    period: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.lookahead < 1:
+            raise ValueError(f"lookahead: must be >= 1, got {self.lookahead}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma: must be in [0, 1], got {self.gamma}")
+        if not 0.0 <= self.delta < 0.5:
+            raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
+        if self.replan not in REPLAN_MODES:
+            raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
+        if self.replan == "time" and not (self.period is not None and self.period > 0):
+            raise ValueError(f"period: the time-driven controller needs a period > 0, "
+                             f"got {self.period}")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The solution of P_k at one decision time: the active target each working agent heads to
+    (-1: none), the estimated total reward J*, H_k, the action horizon h_k, the immediate
+    reward J_I of the chosen control and the number of open targets."""
+
+    time: float
+    agents: tuple[int, ...]
+    targets: tuple[int, ...]
+    value: float
+    H: float
+    h: float
+    immediate: float
+    open: int
+
+
+class Planner:
+    """Solves P_k for the state a view shows (no side effects on the simulation).
+
+    It keeps the distances between all targets seen so far and, while the sparsity factors do
+    not change, a memo of greedy tours keyed by (first target, set of targets): the order of a
+    tour (2.26)-(2.27) depends only on these, so leaves of the look-ahead tree share it."""
+
+    def __init__(self, params: CrhParams) -> None:
+        self.p = params
+        self._n = -1
+        self._memo: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
+        self._zeta_key: bytes | None = None
+
+    # -- data of the decision ---------------------------------------------------------------
+
+    def load(self, view: MrcpView) -> None:
+        t = view.targets()
+        if len(t["reward"]) != self._n:
+            self._n = len(t["reward"])
+            self.Y, self.s = np.array(t["position"]), np.array(t["radius"])
+            self.lam, self.Dl = np.array(t["reward"]), np.array(t["deadline"])
+            self.alpha, self.appears = np.array(t["alpha"]), np.array(t["appears"])
+            self.rho = self.lam / self.Dl
+            self.dist = distances(self.Y, self.Y)
+            self._memo.clear()
+            self._zeta_key = None
+        self.beta = view.beta
+        self.V = np.array(view.speeds)
+        self.working = view.working()
+        self.open = view.open_targets()
+        scale = float(np.ptp(np.vstack((self.Y, view.positions())), axis=0).max()) if self._n else 1.0
+        self.tol = 1e-9 * max(scale, 1e-300)
+        self.scale = max(scale, 1e-300)
+        self._set_zeta()
+
+    def _set_zeta(self) -> None:
+        """zeta_i(t_k) (2.17) over the targets open at the decision time, then held for the whole
+        look-ahead (reconstruction: the thesis writes zeta_i(t_k))."""
+        key = b"" if self.p.gamma == 0.0 else self.open.tobytes()
+        if key == self._zeta_key:
+            return
+        self.zeta = np.zeros(self._n)
+        if self.open.size:
+            sub = self.dist[np.ix_(self.open, self.open)]
+            self.zeta[self.open] = sparsity(sub, self.rho[self.open], self.p.gamma,
+                                            self.p.neighbours)
+        self.cost = self.dist / self.rho[None, :] + self.zeta[None, :]
+        self._memo.clear()
+        self._zeta_key = key
+
+    def reward(self, targets: np.ndarray, times: np.ndarray) -> float:
+        """sum lambda_i phi_i(tau_i) (2.1), (2.4) for targets collected at the given times."""
+        return float((self.lam[targets] * discount(times - self.appears[targets],
+                                                    self.alpha[targets], self.Dl[targets],
+                                                    self.beta)).sum())
+
+    # -- the reward-to-go ---------------------------------------------------------------------
+
+    def tour(self, first: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Greedy travel-cost tour (2.26)-(2.27) through ``members`` (a boolean mask) from y_first:
+        its order and the cumulative leg lengths from y_first (each leg ends at the capture
+        circle of its target)."""
+        key = (first, members.tobytes())
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit
+        penalty = np.where(members, 0.0, np.inf)
+        penalty[first] = np.inf
+        order = [first]
+        cur = first
+        for _ in range(int(members.sum()) - 1):
+            cur = int(np.argmin(self.cost[cur] + penalty))
+            penalty[cur] = np.inf
+            order.append(cur)
+        o = np.array(order)
+        legs = np.maximum(self.dist[o[:-1], o[1:]] - self.s[o[1:]], 0.0)
+        out = (o, np.concatenate(([0.0], np.cumsum(legs))))
+        self._memo[key] = out
+        return out
+
+    def aggregate(self, t: float, P: np.ndarray, open_mask: np.ndarray) -> float:
+        """J_A (2.29) at time t with the agents at P: each working agent's greedy tour over its
+        partition (2.24), collection times (2.28) counted from its position (the first leg
+        included) at its speed V_j."""
+        idx = np.flatnonzero(open_mask)
+        if idx.size == 0:
+            return 0.0
+        work = self.working
+        owner = partition(self.Y[idx], P[work], self.p.delta, self.p.b)
+        total = 0.0
+        for k, j in enumerate(work):
+            part = idx[owner == k]
+            if part.size == 0:
+                continue
+            x = P[j]
+            gap = np.hypot(*(self.Y[part] - x).T)
+            first = int(part[np.argmin(gap / self.rho[part] + self.zeta[part])])
+            members = np.zeros(self._n, bool)
+            members[part] = True
+            order, cum = self.tour(first, members)
+            lead = max(float(np.hypot(*(self.Y[first] - x))) - self.s[first], 0.0)
+            total += self.reward(order, t + (lead + cum) / self.V[j])
+        return total
+
+    # -- the look-ahead tree --------------------------------------------------------------------
+
+    def controls(self, P: np.ndarray, open_idx: np.ndarray, H: float) -> list[tuple[int, ...]]:
+        """The joint heading set V_k (2.34) as tuples of target indexes, one per working agent,
+        from each agent's active targets (2.33); controls sending two agents to the same target
+        are skipped unless no other control exists."""
+        Y, rho, zeta = self.Y[open_idx], self.rho[open_idx], self.zeta[open_idx]
+        per_agent = [open_idx[active_targets(P[j], self.V[j] * H, Y, rho, zeta)]
+                     for j in self.working]
+        if any(a.size == 0 for a in per_agent):  # only by rounding: the circle always has one
+            raise RuntimeError(f"CRH: an agent has no active target at H_k = {H!r}")
+        joint = list(itertools.product(*per_agent))
+        distinct = [c for c in joint if len(set(c)) == len(c)]
+        return distinct or joint
+
+    def step(self, t: float, P: np.ndarray, open_mask: np.ndarray, control: tuple[int, ...],
+             H: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Move every working agent to its C_{l,j} (2.22); return the new positions, the open
+        set after the targets collected at t + H, and J_I (2.15)."""
+        P = P.copy()
+        collected = []
+        for j, l in zip(self.working, control):
+            P[j] = crossing_points(P[j], self.V[j] * H, self.Y[l:l + 1])[0]
+            if float(np.hypot(*(P[j] - self.Y[l]))) <= self.s[l] + self.tol:
+                collected.append(l)
+        got = np.unique(np.array(collected, int))
+        mask = open_mask.copy()
+        mask[got] = False
+        return P, mask, self.reward(got, np.full(got.size, t + H))
+
+    def best(self, t: float, P: np.ndarray, open_mask: np.ndarray,
+             steps: int) -> tuple[float, tuple[int, ...] | None, float, float]:
+        """max over V_k of J_I + (J_A, or the next level's maximum when steps > 1): Algorithm 2.
+        Returns (value, best control, H_k, its J_I)."""
+        idx = np.flatnonzero(open_mask)
+        if idx.size == 0 or self.working.size == 0:
+            return 0.0, None, 0.0, 0.0
+        work = self.working
+        H = planning_horizon(P[work], self.V[work], self.Y[idx], self.s[idx])
+        best = (-math.inf, None, H, 0.0)
+        for control in self.controls(P, idx, H):
+            Q, mask, J_I = self.step(t, P, open_mask, control, H)
+            if steps == 1 or not mask.any():
+                rest = self.aggregate(t + H, Q, mask)
+            else:
+                rest = self.best(t + H, Q, mask, steps - 1)[0]
+            if J_I + rest > best[0]:
+                best = (J_I + rest, control, H, J_I)
+        return best
+
+    def solve(self, view: MrcpView) -> Decision | None:
+        """P_k at the view's time, and its action horizon h_k (2.22)."""
+        self.load(view)
+        if self.open.size == 0 or self.working.size == 0:
+            return None
+        t, P = view.time, np.array(view.positions())
+        mask = np.zeros(self._n, bool)
+        mask[self.open] = True
+        value, control, H, J_I = self.best(t, P, mask, self.p.lookahead)
+        Y = self.Y[self.open]
+        h = H
+        for j, l in zip(self.working, control):
+            e = self.Y[l] - P[j]
+            norm = float(np.hypot(*e))
+            if norm > 0.0:
+                h = min(h, multiple_immediate_target_time(P[j], e / norm, self.V[j], Y, self.scale))
+        return Decision(t, tuple(int(j) for j in self.working), tuple(int(l) for l in control),
+                        value, H, h, J_I, int(self.open.size))
+
+
+class Crh:
+    """The controller as a listener: it re-solves P_k at the events of :data:`EVENT_TRIGGERS`
+    (or every ``period`` with ``replan = "time"``) and commands the agents' headings."""
+
+    name = "crh"
+
+    def __init__(self, params: CrhParams | None = None, **kwargs: object) -> None:
+        self.params = params if params is not None else CrhParams(**kwargs)  # type: ignore[arg-type]
+        self.planner = Planner(self.params)
+        self.replans = 0
+        self.decisions: list[Decision] = []
+
+    def attach(self, system: MrcpSystem, sim: Simulation) -> None:
+        self.system, self.sim = system, sim
+        kinds = EVENT_TRIGGERS if self.params.replan == "event" else {"horizon"}
+        sim.bus.subscribe(self, kinds=kinds)
+        self.decide(MrcpView(system))  # the first decision, at t = 0
+
+    def on_event(self, event: Event, view: MrcpView) -> None:
+        if event.kind == "arrived" and event.target not in set(view.open_targets().tolist()):
+            return  # a target that nobody senses yet changes nothing the controller knows
+        decision = self.decide(view)
+        if decision is not None:
+            self.sim.trace.record(H_k=decision.H, h_k=decision.h, J=decision.value)
+
+    def decide(self, view: MrcpView) -> Decision | None:
+        self.replans += 1
+        system, t = self.system, view.time
+        decision = self.planner.solve(view)
+        if decision is None:
+            self._idle(view)
+            return None
+        P = view.positions()
+        for j, l in zip(decision.agents, decision.targets):
+            e = self.planner.Y[l] - P[j]
+            system.set_heading(j, math.atan2(e[1], e[0]))
+        if self.params.replan == "time":
+            system.set_alarm(t + self.params.period, "horizon")
+        elif decision.h < decision.H * (1.0 - 1e-9):
+            system.set_alarm(t + decision.h, "multiple-immediate-target")
+        else:
+            # h_k = H_k. When J_I > 0 a collection ends the horizon; the alarm just after it is a
+            # watchdog that fires only if rounding made the collection miss.
+            late = 1e-9 * max(decision.H, 1.0) if decision.immediate > 0.0 else 0.0
+            system.set_alarm(t + decision.H + late, "horizon")
+        self.decisions.append(decision)
+        return decision
+
+    def _idle(self, view: MrcpView) -> None:
+        """No known target: limited-range agents search the nearest unsensed cell, the others
+        (and all once the space is sensed) head to the base (Section 2.1)."""
+        cells = view.unexplored()
+        P = view.positions()
+        arrival = math.inf
+        for j in view.working():
+            if cells.size and np.isfinite(view.sensing[j]):
+                gap = cells - P[j]
+                k = int(np.argmin(np.einsum("ij,ij->i", gap, gap)))
+                self.system.set_heading(j, math.atan2(gap[k, 1], gap[k, 0]))
+                arrival = min(arrival, float(np.hypot(*gap[k])) / view.speeds[j])
+            else:
+                self.system.go_home(j)
+        if self.params.replan == "time":
+            self.system.set_alarm(view.time + self.params.period, "horizon")
+        elif np.isfinite(arrival):
+            self.system.set_alarm(view.time + arrival, "horizon")

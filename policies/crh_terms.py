@@ -1,0 +1,104 @@
+"""The terms of the new CRH controller (thesis Section 2.4), each a small vectorized function.
+
+Conventions: ``Y`` holds target positions (m, 2), ``P`` agent positions (n, 2), ``V`` speeds
+(n,), ``s`` capture radii (m,), ``rho`` the rates of decay lambda_i / D_i (m,) and ``zeta`` the
+sparsity factors (m,). Distances are Euclidean (the Euclidean topology of Section 2.1.1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Matrix of d(a, b) for the rows of A (p, 2) and B (q, 2)."""
+    return np.hypot(A[:, None, 0] - B[None, :, 0], A[:, None, 1] - B[None, :, 1])
+
+
+def planning_horizon(P: np.ndarray, V: np.ndarray, Y: np.ndarray, s: np.ndarray) -> float:
+    """H_k (2.12): the earliest time any agent can collect any target, min_{j,l} (d(x_j, y_l) -
+    s_l) / V_j (the thesis writes d / V_j for point targets; a target is collected at distance
+    s_l, Section 2.1)."""
+    return float(max(((distances(P, Y) - s[None, :]) / V[:, None]).min(), 0.0))
+
+
+def sparsity(D: np.ndarray, rho: np.ndarray, gamma: float, K: int) -> np.ndarray:
+    """zeta_i (2.17) = sum_{l=1..K} gamma^l d(y_i, y_(l)) / (lambda_(l) / D_(l)) over the K
+    targets nearest to i (nearest first), among the targets of the square distance matrix D."""
+    m = len(rho)
+    K = min(K, m - 1)
+    if gamma == 0.0 or K <= 0:
+        return np.zeros(m)
+    off = D + np.diag(np.full(m, np.inf))
+    nearest = np.argsort(off, axis=1, kind="stable")[:, :K]
+    weights = gamma ** np.arange(1, K + 1)
+    return (weights[None, :] * np.take_along_axis(D, nearest, 1) / rho[nearest]).sum(1)
+
+
+def travel_cost(X: np.ndarray, Y: np.ndarray, rho: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """eta_i(x) (2.18) = d(x, y_i) / (lambda_i / D_i) + zeta_i for each point x of X (p, 2) and
+    each target i: a (p, m) matrix."""
+    return distances(X, Y) / rho[None, :] + zeta[None, :]
+
+
+def crossing_points(x: np.ndarray, radius: float, Y: np.ndarray) -> np.ndarray:
+    """C_{l,j} (2.21)-(2.22): where the segment from x to y_l crosses the circle F_j (2.14) of
+    the given radius (V_j H_k); y_l itself when it lies on or inside the circle."""
+    diff = Y - x
+    d = np.hypot(diff[:, 0], diff[:, 1])
+    frac = np.where(d > radius, radius / np.where(d > 0.0, d, 1.0), 1.0)
+    return x + diff * frac[:, None]
+
+
+def active_targets(x: np.ndarray, radius: float, Y: np.ndarray, rho: np.ndarray,
+                   zeta: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
+    """The active target set S_j (2.19) by Lemma 2.1 (2.23): l is active iff at its own crossing
+    point C_{l,j} no target has a smaller travel cost. Returns a boolean mask over the targets
+    (ties count as active, with relative tolerance ``rtol``)."""
+    C = crossing_points(x, radius, Y)
+    eta = travel_cost(C, Y, rho, zeta)
+    own = np.diagonal(eta)
+    return own <= eta.min(axis=1) + rtol * np.maximum(np.abs(own), 1.0)
+
+
+def relative_proximity(delta: np.ndarray, Delta: float) -> np.ndarray:
+    """p(delta) (2.11): 1 for delta <= Delta, (1 - Delta - delta) / (1 - 2 Delta) between, 0
+    for delta > 1 - Delta; Delta in [0, 1/2) sets the level of cooperation."""
+    mid = (1.0 - Delta - delta) / (1.0 - 2.0 * Delta)
+    return np.where(delta <= Delta, 1.0, np.where(delta > 1.0 - Delta, 0.0, mid))
+
+
+def partition(Y: np.ndarray, P: np.ndarray, Delta: float, b: int = 2) -> np.ndarray:
+    """The owner of each target in the partition (2.24): the agent j with the largest relative
+    proximity p(delta_lj) (2.11), delta (2.10) over the neighbour set of the b closest agents
+    (2.8)-(2.9). Ties go to the lowest agent index, so every target has exactly one owner."""
+    n = len(P)
+    if n == 1:
+        return np.zeros(len(Y), int)
+    c = distances(Y, P)
+    b = min(b, n)
+    neighbours = np.argsort(c, axis=1, kind="stable")[:, :b]
+    in_set = np.zeros(c.shape, bool)
+    np.put_along_axis(in_set, neighbours, True, 1)
+    total = np.take_along_axis(c, neighbours, 1).sum(1, keepdims=True)
+    delta = np.where(in_set, c / np.where(total > 0.0, total, 1.0), 1.0)
+    return np.argmax(relative_proximity(delta, Delta), axis=1)
+
+
+def multiple_immediate_target_time(x: np.ndarray, e: np.ndarray, V: float, Y: np.ndarray,
+                                   scale: float) -> float:
+    """The first time t > 0 at which an agent leaving x with unit heading e at speed V is at equal
+    distance from its nearest target and another one (the multiple-immediate-target event,
+    Definition 2.1 and (2.22)); inf if it never is. Closed form: |x + V e t - y_i|^2 -
+    |x + V e t - y_m|^2 is linear in t. The nearest target m is the one nearest just after x
+    (ties at x go to the one the agent approaches fastest), so the event is never at t = 0."""
+    rel = Y - x
+    d2 = np.einsum("ij,ij->i", rel, rel)
+    tied = d2 <= d2.min() + 1e-12 * scale * scale
+    ey = Y @ e
+    m = int(np.flatnonzero(tied)[np.argmax(ey[tied])])
+    den = 2.0 * V * (ey - ey[m])
+    ok = (den > 0.0) & ~tied
+    if not ok.any():
+        return np.inf
+    return float((np.maximum(d2[ok] - d2[m], 0.0) / den[ok]).min())

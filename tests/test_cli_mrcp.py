@@ -1,0 +1,60 @@
+"""``edmas simulate`` on MRCP missions (the CRH options) and ``edmas list``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from analysis.cli import main
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mrcp-random.toml"
+
+
+def test_simulate_mrcp_writes_the_summary(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--lookahead", "2",
+                 "--gamma", "0.3", "--delta", "0.1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("total_reward", "mission_time", "collected", "tours", "replans"):
+        assert key in summary
+    assert summary["collected"] == sum(len(t) for t in summary["tours"])
+    assert summary["params"] == {"lookahead": 2, "gamma": 0.3, "delta": 0.1}
+    assert (out / "events.csv").is_file() and (out / "trajectories.png").is_file()
+
+
+def test_time_driven_crh_from_the_command_line(tmp_path):
+    out = tmp_path / "t"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--replan", "time",
+                 "--period", "2"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["event_counts"]["multiple-immediate-target"] == 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--replan", "time"], "--period: required"),
+    (["--period", "2"], "--period: only applies"),
+    (["--policy", "crh-original"], "--policy: unknown policy 'crh-original'"),
+    (["--gamma", "2"], "--gamma: must be in [0, 1]"),
+    (["--delta", "0.5"], "--delta: must be in [0, 0.5)"),
+    (["--lookahead", "0"], "--lookahead: must be an integer >= 1"),
+    (["--engine", "time", "--dt", "1"], "--engine: mrcp missions run on the event engine"),
+])
+def test_bad_crh_options_exit_2_and_write_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "never"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_crh_options_are_refused_for_harvesting(tmp_path, capsys):
+    case = EXAMPLE.parent / "case-i.toml"
+    assert main(["simulate", str(case), "--out", str(tmp_path / "x"), "--lookahead", "2"]) == 2
+    assert "--lookahead: only applies to missions of kind mrcp" in capsys.readouterr().err
+
+
+def test_table_2_1_is_registered(capsys):
+    assert main(["list"]) == 0
+    assert "table-2.1" in capsys.readouterr().out

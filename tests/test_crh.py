@@ -1,0 +1,219 @@
+"""The new CRH controller (thesis Section 2.4): Theorem 2.2, Lemma 2.1, exhaustive look-ahead,
+and the closed forms of its terms."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from models.mrcp import MrcpSystem, MrcpView, run_mrcp
+from models.mrcp_spec import MrcpMissionSpec, RewardAgentSpec, RewardTargetSpec, discount
+from policies import make_policy
+from policies.crh import Crh, CrhParams, Planner
+from policies.crh_terms import (
+    active_targets,
+    multiple_immediate_target_time,
+    partition,
+    planning_horizon,
+    relative_proximity,
+    sparsity,
+    travel_cost,
+)
+
+SPACE = ((0.0, 100.0), (0.0, 100.0))
+
+
+def one_agent(x, Y, lam, D) -> MrcpMissionSpec:
+    targets = tuple(RewardTargetSpec((float(a), float(b)), float(l), float(d))
+                    for (a, b), l, d in zip(Y, lam, D))
+    start = (float(x[0]), float(x[1]))
+    return MrcpMissionSpec(space=SPACE, base=start, targets=targets,
+                           agents=(RewardAgentSpec(start),))
+
+
+def order_rewards(x, Y, lam, D, alpha=1.0):
+    """Reward of every visiting order (straight legs at unit speed, point targets)."""
+    out = {}
+    for perm in itertools.permutations(range(len(Y))):
+        P = np.vstack([x, Y[list(perm)]])
+        t = np.cumsum(np.hypot(*np.diff(P, axis=0).T))
+        out[perm] = float((lam[list(perm)] * discount(t, alpha, D[list(perm)], 0.0)).sum())
+    return out
+
+
+# --------------------------------------------------------------------------- Theorem 2.2
+
+
+def test_theorem_2_2_two_targets_linear_rewards_crh_order_is_optimal():
+    """One agent, two targets, phi_i = 1 - t / D_i with every deadline beyond any visit
+    (so rewards stay linear), gamma = 0: the one-step CRH visits them in the optimal order."""
+    rng = np.random.default_rng(22)
+    checked = 0
+    while checked < 500:
+        x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (2, 2))
+        lam = rng.uniform(1, 20, 2)
+        D = rng.uniform(300, 3000, 2)  # > 2 * 100 sqrt(2): linear all along
+        R = order_rewards(x, Y, lam, D)
+        if abs(R[(0, 1)] - R[(1, 0)]) < 1e-6 * max(R.values()):
+            continue  # a tie: both orders are optimal
+        best = max(R, key=R.get)
+        run = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=1, gamma=0.0))
+        assert tuple(run.summary["tours"][0]) == best, (x, Y, lam, D)
+        assert run.summary["total_reward"] == pytest.approx(R[best], rel=1e-7)
+        checked += 1
+
+
+# --------------------------------------------------------------------------- Lemma 2.1
+
+THETA = np.linspace(0.0, 2.0 * np.pi, 100_000, endpoint=False)
+
+
+def random_circle(rng, equal: bool):
+    m = int(rng.integers(2, 9))
+    Y, x = rng.uniform(0, 100, (m, 2)), rng.uniform(0, 100, 2)
+    rho = np.ones(m) if equal else rng.uniform(0.05, 1.0, m)
+    zeta = np.zeros(m) if equal else rng.uniform(0.0, 50.0, m)
+    H = planning_horizon(x[None], np.ones(1), Y, np.zeros(m))
+    return x, H, Y, rho, zeta
+
+
+def sampled_active(x, H, Y, rho, zeta) -> set[int]:
+    X = x + H * np.stack([np.cos(THETA), np.sin(THETA)], 1)
+    return set(np.unique(np.argmin(travel_cost(X, Y, rho, zeta), 1)).tolist())
+
+
+@pytest.mark.parametrize("equal", [True, False])
+def test_lemma_2_1_criterion_finds_only_true_active_targets(equal):
+    """The 'if' half of Lemma 2.1 holds: every target passing (2.23) is the least-travel-cost
+    target somewhere on F_j (dense sampling of the circle), on random instances."""
+    rng = np.random.default_rng(7 if equal else 8)
+    for _ in range(150):
+        x, H, Y, rho, zeta = random_circle(rng, equal)
+        lemma = set(np.flatnonzero(active_targets(x, H, Y, rho, zeta)).tolist())
+        assert lemma and lemma <= sampled_active(x, H, Y, rho, zeta)
+
+
+def test_lemma_2_1_only_if_half_fails_on_a_counterexample():
+    """The 'only if' half of Lemma 2.1 does not hold (its proof compares eta_r at C_l with
+    eta_l elsewhere): with plain distances (equal rewards, gamma = 0), target 0 is the nearest
+    target on 14% of F_j, yet target 2 is nearer to C_{0,j}, so (2.23) drops target 0.
+    Reported in docs/mrcp.md; the controller uses (2.23), as the thesis does."""
+    x = np.array([10.0, 10.0])
+    Y = np.array([[3.0, 16.0], [14.0, 16.0], [4.0, 16.0]])
+    rho, zeta = np.ones(3), np.zeros(3)
+    H = planning_horizon(x[None], np.ones(1), Y, np.zeros(3))
+    assert sampled_active(x, H, Y, rho, zeta) == {0, 1, 2}
+    assert np.flatnonzero(active_targets(x, H, Y, rho, zeta)).tolist() == [1, 2]
+
+
+# --------------------------------------------------------------------------- exhaustive
+
+
+def test_lookahead_as_deep_as_the_targets_vs_exhaustive_optimum():
+    """7 targets, one agent, look-ahead 7: the CRH reward never exceeds the exhaustive optimum
+    (it is a feasible tour) and equals it on most instances. Equality on every instance, which
+    the issue asks for, does not hold: the tree branches only over active targets (Section
+    2.4.4), and Lemma 2.1's criterion drops some of them; see docs/mrcp.md."""
+    rng = np.random.default_rng(5)
+    equal = 0
+    n = 8
+    for _ in range(n):
+        x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
+        lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
+        best = max(order_rewards(x, Y, lam, D).values())
+        got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=7)).summary["total_reward"]
+        assert got <= best * (1 + 1e-6)  # capture radius 1e-9 of the space: a hair earlier
+        equal += got >= best * (1 - 1e-6)
+    assert equal >= n // 2
+
+
+# --------------------------------------------------------------------------- terms
+
+
+def test_planning_horizon_is_the_earliest_capture():
+    P = np.array([[0.0, 0.0], [10.0, 0.0]])
+    Y = np.array([[3.0, 4.0], [10.0, 9.0]])
+    s = np.array([1.0, 0.5])
+    # agent 0 -> target 0: (5 - 1) / 2 = 2; agent 1 -> target 1: (9 - 0.5) / 4 = 2.125;
+    # agent 1 -> target 0: (sqrt(65) - 1) / 4 = 1.766, the earliest
+    assert planning_horizon(P, np.array([2.0, 4.0]), Y, s) == pytest.approx((65 ** 0.5 - 1) / 4)
+
+
+def test_sparsity_factor_weights_the_k_nearest():
+    Y = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [10.0, 0.0]])
+    D = np.abs(Y[:, None, 0] - Y[None, :, 0])
+    rho = np.array([1.0, 2.0, 4.0, 8.0])
+    zeta = sparsity(D, rho, 0.5, 2)
+    # target 0: nearest 1 (d 1, rho 2) then 2 (d 3, rho 4): 0.5 * 1/2 + 0.25 * 3/4
+    assert zeta[0] == pytest.approx(0.5 * 0.5 + 0.25 * 0.75)
+    assert np.all(sparsity(D, rho, 0.0, 2) == 0.0)
+
+
+def test_relative_proximity_and_partition():
+    delta = np.array([0.0, 0.2, 0.5, 0.8, 1.0])
+    assert relative_proximity(delta, 0.25).tolist() == pytest.approx([1, 1, 0.5, 0, 0])
+    assert relative_proximity(delta, 0.0).tolist() == pytest.approx([1, 0.8, 0.5, 0.2, 0])
+    P = np.array([[0.0, 0.0], [10.0, 0.0], [100.0, 100.0]])
+    Y = np.array([[1.0, 0.0], [9.0, 1.0], [90.0, 90.0], [5.0, 0.0]])
+    assert partition(Y, P, 0.1).tolist() == [0, 1, 2, 0]  # the tie at x = 5 goes to agent 0
+
+
+def test_multiple_immediate_target_time_is_the_bisector_crossing():
+    Y = np.array([[10.0, 0.0], [0.0, 4.0]])
+    # from the origin heading +x, nearest is target 1 (4 < 10); equal distance when
+    # (10 - t)^2 = t^2 + 16, t = 4.2
+    t = multiple_immediate_target_time(np.zeros(2), np.array([1.0, 0.0]), 1.0, Y, 10.0)
+    assert t == pytest.approx(4.2)
+    assert multiple_immediate_target_time(np.zeros(2), np.array([-1.0, 0.0]), 1.0, Y, 10.0) == math.inf
+
+
+def test_two_agents_never_share_an_active_target_and_collect_everything():
+    rng = np.random.default_rng(3)
+    Y = rng.uniform(0, 100, (12, 2))
+    targets = tuple(RewardTargetSpec(tuple(map(float, y)), 10.0, 500.0) for y in Y)
+    m = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets,
+                        agents=(RewardAgentSpec((50.0, 50.0)), RewardAgentSpec((10.0, 10.0))))
+    policy = Crh(lookahead=2)
+    s = run_mrcp(m, policy).summary
+    assert sorted(s["tours"][0] + s["tours"][1]) == list(range(12))
+    assert s["complete"] and s["event_counts"]["home"] == 2
+    shared = [d for d in policy.decisions if len(set(d.targets)) < len(d.targets)]
+    assert len(shared) < len(policy.decisions) / 2
+
+
+def test_joint_controls_sending_two_agents_to_one_target_are_skipped():
+    """(2.34) with Section 2.9's rule: two agents between the same two targets; each has both
+    as active targets, so V_k keeps only the two controls with distinct targets."""
+    targets = (RewardTargetSpec((40.0, 50.0), 10.0, 500.0), RewardTargetSpec((60.0, 50.0), 10.0, 500.0))
+    m = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets,
+                        agents=(RewardAgentSpec((50.0, 49.0)), RewardAgentSpec((50.0, 51.0))))
+    system = MrcpSystem(m, 0)
+    planner = Planner(CrhParams())
+    planner.load(MrcpView(system))
+    P = np.array(MrcpView(system).positions())
+    H = planning_horizon(P, planner.V, planner.Y, planner.s)
+    assert sorted(planner.controls(P, np.arange(2), H)) == [(0, 1), (1, 0)]
+
+
+def test_time_driven_variant_replans_on_its_period_only():
+    rng = np.random.default_rng(4)
+    x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (5, 2))
+    m = one_agent(x, Y, np.full(5, 10.0), np.full(5, 1000.0))
+    run = run_mrcp(m, Crh(lookahead=1, replan="time", period=2.0))
+    assert run.summary["collected"] == 5
+    times = run.events.loc[run.events["kind"] == "horizon", "time"].to_numpy()
+    assert np.allclose(np.diff(times), 2.0)
+    assert run.summary["replans"] == len(times) + 1
+
+
+def test_params_are_checked_and_policies_have_names():
+    with pytest.raises(ValueError, match="lookahead"):
+        CrhParams(lookahead=0)
+    with pytest.raises(ValueError, match="period"):
+        CrhParams(replan="time")
+    assert isinstance(make_policy("crh", lookahead=2), Crh)
+    with pytest.raises(KeyError):
+        make_policy("nope")

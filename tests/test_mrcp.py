@@ -1,0 +1,136 @@
+"""The MRCP model (thesis Chapter 2): discount (2.1), mission files of kind "mrcp", events."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
+from models.mrcp import KINDS, run_mrcp
+from models.mrcp_spec import MrcpMissionSpec, discount
+from policies.crh import Crh
+
+
+def test_discount_is_linear_then_exponential():
+    # Figure 2.1's curves: D = 200, alpha = 0.2, beta = 0.1 / 0.01, and alpha = 1
+    assert discount(0.0, 0.2, 200.0, 0.1) == 1.0
+    assert discount(100.0, 0.2, 200.0, 0.1) == pytest.approx(0.9)
+    assert discount(200.0, 0.2, 200.0, 0.1) == pytest.approx(0.8)
+    assert discount(210.0, 0.2, 200.0, 0.1) == pytest.approx(0.8 * math.exp(-1.0))
+    assert discount(210.0, 0.2, 200.0, 0.01) == pytest.approx(0.8 * math.exp(-0.1))
+    assert discount(250.0, 1.0, 200.0, 0.1) == 0.0
+    t = np.linspace(0, 600, 1001)
+    phi = discount(t, 0.3, 200.0, 0.05)
+    assert np.all(np.diff(phi) <= 0) and np.all((phi >= 0) & (phi <= 1))
+    assert discount(200.0 + 1e-9, 0.3, 200.0, 0.05) == pytest.approx(0.7)  # continuous at D
+
+
+BASIC = {"kind": "mrcp", "space": [[0, 100], [0, 100]], "base": {"position": [50, 50]},
+         "targets": [{"position": [10, 10], "reward": 10, "deadline": 300},
+                     {"position": [90, 20], "reward": 5, "deadline": 200, "alpha": 0.5,
+                      "radius": 1, "appears": 30}],
+         "agents": [{"start": [50, 50]}]}
+
+
+def edit(path: str, value):
+    import copy
+
+    data = copy.deepcopy(BASIC)
+    where = data
+    keys = path.split(".")
+    for key in keys[:-1]:
+        where = where[int(key)] if key.isdigit() else where[key]
+    where[keys[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize("path, value, field, text", [
+    ("targets.0.reward", -1, "targets[0].reward", "positive"),
+    ("targets.0.alpha", 2, "targets[0].alpha", "[0, 1]"),
+    ("targets.0.position", [200, 0], "targets[0].position", "outside"),
+    ("targets.0.dedline", 3, "targets[0].dedline", "did you mean 'deadline'"),
+    ("agents.0.speed", 0, "agents[0].speed", "positive"),
+    ("agents.0.sensing", "far", "agents[0].sensing", "number"),
+    ("beta", -0.1, "beta", ">= 0"),
+    ("arrivals", {"rate": 0.1, "reward": [1, 2], "deadline": [10, 20]}, "arrivals.until",
+     "required"),
+    ("arrivals", {"rate": 0.1, "reward": [3, 2], "deadline": [10, 20], "until": 5},
+     "arrivals.reward", "lo <= hi"),
+    ("q", 0.5, "q", "unknown key"),
+])
+def test_bad_mrcp_missions_name_the_field(path, value, field, text):
+    with pytest.raises(MissionError) as info:
+        mission_from_dict(edit(path, value))
+    assert info.value.field == field and text in info.value.problem
+    assert "\n" not in str(info.value)
+
+
+def test_mrcp_mission_round_trips_through_toml(tmp_path):
+    spec = mission_from_dict(edit("arrivals", {"rate": 0.05, "reward": [1, 3],
+                                               "deadline": [50, 80], "until": 100}))
+    assert isinstance(spec, MrcpMissionSpec) and spec.horizon is None
+    file = tmp_path / "m.toml"
+    file.write_text(dump_toml(spec))
+    back = load_mission(file)
+    assert back == type(spec)(**{**spec.__dict__, "name": "m"})
+    assert validate(spec) == spec
+
+
+def test_one_agent_collects_and_goes_home_with_exact_times():
+    spec = mission_from_dict(BASIC)
+    run = run_mrcp(spec, Crh(lookahead=2))
+    events = run.events
+    assert set(events["kind"]) <= set(KINDS)
+    arrived = events[events["kind"] == "arrived"]
+    assert arrived["time"].tolist() == [30.0] and arrived["exogenous"].all()
+    s = run.summary
+    assert s["collected"] == 2 and s["complete"]
+    assert events["kind"].iloc[-1] == "mission-end"
+    # reward = sum lambda_i phi_i(tau_i) at the collection times in the trace
+    got = events[events["kind"] == "collected"]
+    expected = 0.0
+    for _, row in got.iterrows():
+        i, t = int(row["target"]), row["time"]
+        target = spec.targets[i]
+        expected += target.reward * discount(t - target.appears, target.alpha, target.deadline, 0.0)
+    assert s["total_reward"] == pytest.approx(float(expected))
+    # straight legs at speed 1: the mission time is the length of the flown path
+    path = run.paths[0]
+    assert s["mission_time"] == pytest.approx(np.hypot(*np.diff(path[:, 1:], axis=0).T).sum())
+
+
+def test_deadline_ends_the_mission_and_failure_stops_an_agent():
+    data = edit("horizon", 40.0)
+    data["agents"].append({"start": [10, 90], "fails": 5.0})
+    run = run_mrcp(mission_from_dict(data), Crh())
+    kinds = run.events["kind"].tolist()
+    assert kinds[-1] == "mission-end" and run.summary["mission_time"] == 40.0
+    failed = run.events[run.events["kind"] == "agent-failed"]
+    assert failed["time"].tolist() == [5.0] and failed["exogenous"].all()
+    assert run.summary["tours"][1] == []
+
+
+def test_limited_sensing_emits_sensed_events_and_finds_everything():
+    data = edit("agents.0.sensing", 15.0)
+    run = run_mrcp(mission_from_dict(data), Crh())
+    sensed = run.events[run.events["kind"] == "sensed"]
+    assert set(sensed["target"]) == {0, 1}
+    assert run.summary["collected"] == 2 and run.summary["complete"]
+    first = run.events[run.events["target"] == 0]
+    assert first["kind"].tolist()[:2] == ["sensed", "collected"]
+
+
+def test_random_arrivals_are_exogenous_and_reproducible():
+    data = edit("arrivals", {"rate": 0.05, "reward": [1, 3], "deadline": [50, 80],
+                             "until": 200})
+    spec = mission_from_dict(data)
+    a = run_mrcp(spec, Crh(), seed=3)
+    b = run_mrcp(spec, Crh(), seed=3)
+    c = run_mrcp(spec, Crh(), seed=4)
+    assert a.events.equals(b.events) and a.summary["tours"] == b.summary["tours"]
+    assert not a.events.equals(c.events)
+    arrivals = a.events[a.events["kind"] == "arrived"]
+    assert len(arrivals) > 1 and arrivals["exogenous"].all()
+    assert a.summary["collected"] == a.summary["targets"]

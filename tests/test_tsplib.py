@@ -1,0 +1,85 @@
+"""TSPLIB reader and distances, reference tours, and the tours of table-2.1 (Section 2.6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, crh_tour, tsplib_dir
+from models.tsplib import (
+    TspInstance,
+    distance_matrix,
+    is_closed_tour,
+    read_tour,
+    read_tsp,
+    tour_length,
+)
+from policies.tsp_reference import nearest_neighbour, two_opt
+
+FOLDER = tsplib_dir()
+PUBLISHED = {"berlin52": 7542, "eil51": 426, "st70": 675, "kroA100": 21282, "pr76": 108159,
+             "rd100": 7910, "eil76": 538, "kroC100": 20749, "att48": 10628}
+
+
+@pytest.mark.parametrize("name", sorted(PUBLISHED))
+def test_opt_tour_lengths_match_tsplib(name):
+    instance = read_tsp(FOLDER / f"{name}.tsp")
+    tour = read_tour(FOLDER / f"{name}.opt.tour")
+    assert is_closed_tour(tour, instance.dimension)
+    assert tour_length(distance_matrix(instance), tour) == PUBLISHED[name]
+
+
+def test_att48_under_euc_2d_is_the_thesis_number():
+    instance = read_tsp(FOLDER / "att48.tsp")
+    assert instance.edge_weight_type == "ATT"
+    tour = read_tour(FOLDER / "att48.opt.tour")
+    assert tour_length(distance_matrix(instance, "EUC_2D"), tour) == 33522
+
+
+def test_distance_functions_round_as_tsplib_defines():
+    inst = TspInstance("t", np.array([[0.0, 0.0], [3.0, 4.5], [0.0, 10.0]]), "EUC_2D")
+    D = distance_matrix(inst)
+    assert D[0, 1] == 5.0  # nint(5.408) = 5
+    assert D[0, 2] == 10.0
+    att = distance_matrix(inst, "ATT")
+    # r = sqrt(100 / 10) = 3.1623, t = 3 < r -> 4 ; r = sqrt(29.25 / 10) = 1.71, t = 2 >= r -> 2
+    assert att[0, 2] == 4.0 and att[0, 1] == 2.0
+    assert np.array_equal(D, D.T) and np.all(np.diag(D) == 0)
+
+
+def test_reader_reports_bad_files(tmp_path: Path):
+    bad = tmp_path / "x.tsp"
+    bad.write_text("NAME : x\nEDGE_WEIGHT_TYPE : GEO\nNODE_COORD_SECTION\n1 0 0\nEOF\n")
+    with pytest.raises(ValueError, match="GEO"):
+        read_tsp(bad)
+    bad.write_text("NAME : x\n")
+    with pytest.raises(ValueError, match="no NODE_COORD_SECTION"):
+        read_tsp(bad)
+
+
+def test_reference_tours_are_closed_and_2opt_only_improves():
+    rng = np.random.default_rng(0)
+    inst = TspInstance("r", rng.uniform(0, 1000, (60, 2)), "EUC_2D")
+    D = distance_matrix(inst)
+    nn = nearest_neighbour(D)
+    better = two_opt(D, nn)
+    assert is_closed_tour(nn, 60) and is_closed_tour(better, 60) and better[0] == 0
+    assert tour_length(D, better) < tour_length(D, nn)
+    # a 2-opt local optimum: no improving exchange is left
+    n = len(better)
+    for i in range(n - 1):
+        for j in range(i + 2, n):
+            a, b, c, d = better[i], better[i + 1], better[j], better[(j + 1) % n]
+            assert D[a, b] + D[c, d] <= D[a, c] + D[b, d] + 1e-9
+
+
+@pytest.mark.parametrize("name", TABLE_2_1_INSTANCES)
+def test_table_2_1_tours_are_closed_tours_through_every_city(name):
+    instance = read_tsp(FOLDER / f"{name}.tsp")
+    side = float(np.ptp(instance.coords, axis=0).max())
+    for lookahead, sensing in ((3, None), (2, 0.2 * side)):
+        tour, run = crh_tour(instance, lookahead, sensing)
+        assert is_closed_tour(tour, instance.dimension), (lookahead, sensing)
+        assert run.summary["complete"] and run.summary["event_counts"]["home"] == 1
