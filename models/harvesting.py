@@ -374,7 +374,7 @@ class HarvestingSystem:
         def Z(t: float) -> float:
             return z0 - rate * float(motion.integral_p(self.wB, self.rB[j], a, np.array([t]))[0])
 
-        if z0 <= 0.0:
+        if z0 <= 0.0 or Z(a) <= 0.0:
             return a
         if Z(t_end) > 0.0:
             return None

@@ -189,10 +189,13 @@ class WaypointMotion(Motion):
         c = self._disk_terms(np.asarray(w, float))
         ka = int(self._piece(np.float64(a)))
         k = self._piece(ts)
-        # whole legs between a's leg and t's leg, summed locally (no long prefix sums: precision)
-        between = np.concatenate(([0.0], np.cumsum(c["full"][ka : int(k.max(initial=ka))])))
-        head = self._F(c, np.array([ka]), np.array([a - self.T0[ka]]))[0] - c["F0"][ka]
-        return between[k - ka] - head + self._F(c, k, ts - self.T0[k]) - c["F0"][k]
+        Fa = self._F(c, np.array([ka]), np.array([a - self.T0[ka]]))[0]
+        Ft = self._F(c, k, ts - self.T0[k])
+        # from a to the end of its leg, whole legs between, then into t's leg; summed locally
+        # (no long prefix sums, for precision) and exactly 0 at t = a
+        rest = c["full"][ka] + c["F0"][ka] - Fa
+        between = np.concatenate(([0.0], rest + np.concatenate(([0.0], np.cumsum(c["full"][ka + 1 : int(k.max(initial=ka))])))))
+        return np.where(k == ka, Ft - Fa, between[k - ka] + Ft - c["F0"][k])
 
 
 class CurveShape(ABC):

@@ -805,11 +805,6 @@ def test_time_driven_engine_marks_packet_xi_plus_exogenous():
     assert b.events.exogenous.tolist() == a.events.exogenous.tolist()
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="BUG: _zeta0_time brackets Z(t) = z0 - beta int p_B "
-                   "on [now, t_end] and calls brentq, but for a tiny on-board z0 (here 2.7e-16, left by a "
-                   "grazing pass) Z(now) evaluates negative: WaypointMotion.distance_integral(w, a, [a]) is "
-                   "~1e-16 instead of 0 (between - head + F - F0 does not cancel exactly), so brentq raises "
-                   "'f(a) and f(b) must have different signs' and the whole run aborts")
 def test_tiny_on_board_queue_is_delivered_without_crash():
     h = 7.51213456130807e-06  # half-chord of a grazing pass
     y0 = 5.0 + math.sqrt(1 - h * h)
