@@ -1,4 +1,5 @@
-"""The ``edmas`` command: ``simulate``, ``run``, ``reproduce`` and ``list`` (see ``docs/cli.md``).
+"""The ``edmas`` command: ``simulate``, ``run``, ``optimize``, ``reproduce`` and ``list`` (see
+``docs/cli.md``).
 
 Bad input of any kind ends with one line ``edmas: error: <field>: <problem>`` on stderr, exit
 status 2 and nothing written: every input is validated and the mission loaded before any output
@@ -27,6 +28,8 @@ METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 """The objective terms recorded per replication by ``edmas run``."""
 
 ENGINES = ("event", "time")
+IPA_FORMS = ("exact", "thesis")
+FAMILIES = ("ellipse", "fourier")
 
 
 class UsageError(Exception):
@@ -72,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(sim)
     sim.add_argument("--seed", type=_nonnegative_int, metavar="N",
                      help="seed (default: the mission's seed, else 0)")
+    ipa = sim.add_argument_group("IPA gradient (harvesting and collection missions, event engine)")
+    ipa.add_argument("--gradient", action="store_true",
+                     help="add dJ/dTheta (IPA, thesis Section 4.3) to summary.json, per agent")
+    ipa.add_argument("--ipa", choices=IPA_FORMS,
+                     help="exact ds/dTheta (default) or the thesis's form (A.31), rho held fixed")
     crh = sim.add_argument_group("MRCP controller (missions of kind mrcp only)")
     crh.add_argument("--policy", metavar="NAME",
                      help="controller by name (default: crh, the new CRH of thesis Section 2.4)")
@@ -98,6 +106,31 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=_nonnegative_int, metavar="BASE",
                      help="seed of replication 0 (default: the mission's seed, else 0)")
     run.set_defaults(handler=_run)
+
+    opt = commands.add_parser("optimize", allow_abbrev=False,
+                              help="optimize the agents' trajectories by IPA gradient descent",
+                              description="Gradient descent (thesis (4.38)) on the ellipse or "
+                              "Fourier parameters of every agent's trajectory; writes "
+                              "optimized.toml, history.csv, summary.json and figures into --out.")
+    opt.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
+    opt.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    opt.add_argument("--family", choices=FAMILIES, required=True,
+                     help="trajectory family: ellipse (4.70) or fourier (4.74)")
+    opt.add_argument("--harmonics", type=_positive_int, metavar="N",
+                     help="harmonics of a built Fourier start curve (default 2; --family fourier)")
+    opt.add_argument("--iterations", type=_positive_int, default=50, metavar="N",
+                     help="maximum number of iterations (default 50)")
+    opt.add_argument("--step", type=_positive_float, default=0.05, metavar="F",
+                     help="first move as a fraction of the space size (default 0.05)")
+    opt.add_argument("--tol", type=_nonnegative_float, default=1e-3, metavar="X",
+                     help="stop when the best J improved by less than X (relative) over the "
+                     "last 10 iterations (default 1e-3; 0: never)")
+    opt.add_argument("--ipa", choices=IPA_FORMS, default="exact",
+                     help="exact ds/dTheta (default) or the thesis's form (A.31)")
+    opt.add_argument("--seed", type=_nonnegative_int, metavar="S",
+                     help="base seed; iteration l uses S + l with random inflow (default: the "
+                     "mission's seed, else 0)")
+    opt.set_defaults(handler=_optimize)
 
     rep = commands.add_parser("reproduce", allow_abbrev=False, help="run registered experiments",
                               description="Run the registered experiments (all by default) and "
@@ -136,6 +169,11 @@ def _simulate(args: argparse.Namespace) -> int:
         if getattr(args, option) is not None:
             raise UsageError(f"--{option}: only applies to missions of kind mrcp")
     engine, dt = _engine(args)
+    if args.ipa is not None and not args.gradient:
+        raise UsageError("--ipa: only applies with --gradient")
+    if args.gradient and engine != "event":
+        raise UsageError("--gradient: needs the event engine (IPA follows the event sequence); "
+                         "drop --engine time")
     seed = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.report import write_simulation
@@ -144,7 +182,17 @@ def _simulate(args: argparse.Namespace) -> int:
 
     with _staged(args.out) as tmp:
         try:
-            result = simulate(mission, engine=engine, dt=dt, seed=seed)
+            if args.gradient:
+                from models.simulate import PLOT_SAMPLES
+                from policies.ipa import simulate_with_gradient
+
+                form = args.ipa or "exact"
+                result, estimator = simulate_with_gradient(
+                    mission, seed=seed, exact=form == "exact", plot_samples=PLOT_SAMPLES)
+                result.summary["gradient"] = estimator.by_agent()
+                result.summary["ipa"] = form
+            else:
+                result = simulate(mission, engine=engine, dt=dt, seed=seed)
         except MissionError as exc:
             raise UsageError(str(exc)) from None
         write_simulation(result, tmp)
@@ -157,6 +205,8 @@ def _simulate(args: argparse.Namespace) -> int:
 def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     """``simulate`` for an MRCP mission: the controller named by ``--policy`` with its options;
     writes events.csv, summary.json and trajectories.png."""
+    if args.gradient or args.ipa is not None:
+        raise UsageError("--gradient: applies to harvesting and collection missions, not mrcp")
     if args.engine != "event" or args.dt is not None:
         raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
                          "controller is --replan time --period P)")
@@ -232,6 +282,62 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
 
     summary = simulate(mission, engine=engine, dt=dt, seed=seed, plot_samples=0).summary
     return {m: float(summary[m]) for m in METRICS}
+
+
+def _optimize(args: argparse.Namespace) -> int:
+    """``optimize``: start curves of ``--family``, gradient descent, then one final run of the
+    best mission (its seed: the base seed, written into optimized.toml so that ``simulate``
+    replays it)."""
+    import dataclasses
+    import time
+
+    mission = _load_mission(args.mission)
+    if mission.kind == "mrcp":
+        raise UsageError("kind: optimize applies to harvesting and collection missions, not mrcp")
+    if args.harmonics is not None and args.family != "fourier":
+        raise UsageError("--harmonics: only applies to --family fourier")
+    seed = _seed(args.seed, mission)
+    from models.mission import MissionError
+    from policies.optimize import optimize, starting_mission
+
+    try:
+        start = starting_mission(mission, args.family, args.harmonics or 2)
+    except MissionError as exc:
+        raise UsageError(str(exc)) from None
+    _check_out(args.out)
+    from analysis.plots import plot_convergence, plot_queues, plot_trajectories
+    from analysis.report import write_frame_csv, write_json
+    from models.mission import dump_toml
+    from models.simulate import simulate
+
+    def progress(row: dict) -> None:
+        print(f"edmas: iteration {row['iteration']}: J={row['J']:.6g} |grad|={row['grad_norm']:.3g} "
+              f"step={row['step']:.3g}", file=sys.stderr)
+
+    started = time.perf_counter()
+    with _staged(args.out) as tmp:
+        found = optimize(start, iterations=args.iterations, step=args.step, tol=args.tol,
+                         seed=seed, exact=args.ipa == "exact", progress=progress)
+        best = dataclasses.replace(found.mission, seed=seed)
+        (tmp / "optimized.toml").write_text(dump_toml(best), encoding="utf-8")
+        write_frame_csv(found.history, tmp / "history.csv")
+        result = simulate(best, seed=seed)
+        wall = time.perf_counter() - started
+        result.summary["optimize"] = {
+            "family": args.family, "iterations": len(found.history),
+            "best_iteration": found.best_iteration, "stopped": found.stopped,
+            "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa,
+            "wall_time_s": wall}
+        write_json(result.summary, tmp / "summary.json")
+        plot_trajectories(result, tmp / "trajectories.png")
+        plot_queues(result, tmp / "queues.png")
+        plot_convergence(found.history, tmp / "convergence.png",
+                         f"{mission.name or 'mission'}: {args.family} trajectories")
+    s = result.summary
+    print(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
+          f"{len(found.history)} iterations ({found.stopped}), best at {found.best_iteration}, "
+          f"{wall:.1f} s")
+    return 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -368,6 +474,13 @@ def _int(text: str) -> int:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def _nonnegative_float(text: str) -> float:
+    value = _finite(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
 
 
 def _positive_float(text: str) -> float:

@@ -94,3 +94,21 @@ def _figure(size: tuple[float, float]) -> Figure:
 def _save(fig: Figure, path: Path) -> None:
     """Write PNG without a software stamp, so the bytes depend only on the drawing."""
     fig.savefig(path, dpi=120, metadata={"Software": None})
+
+
+def plot_convergence(history: Any, path: Path, title: str = "") -> None:
+    """J per iteration of ``policies.optimize.optimize`` (its ``history`` DataFrame), with the
+    best J so far, and J1, J2 on the same axes."""
+    fig = _figure((7.0, 3.2))
+    ax = fig.add_subplot()
+    it = history["iteration"]
+    ax.plot(it, history["J"], "o-", ms=3, lw=1.2, color="black", label="J")
+    ax.plot(it, history["J"].cummin(), ":", lw=1.0, color="black", label="best J so far")
+    ax.plot(it, history["J1"], "-", lw=0.8, color=TARGET_COLOR, label="J1")
+    ax.plot(it, history["J2"], "-", lw=0.8, color=BASE_COLOR, label="J2")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("objective")
+    ax.set_title(f"{title}: convergence" if title else "convergence")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    _save(fig, path)

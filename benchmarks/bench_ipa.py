@@ -1,0 +1,73 @@
+"""Cost of one IPA gradient against one plain simulation and against central finite
+differences, measured side by side in one run, on a mission whose agents fly curves.
+
+    python benchmarks/bench_ipa.py [--repeats 5]
+
+The mission is examples/case-ii.toml with each agent's waypoint tour replaced by an ellipse
+through the base (Fourier with 2 harmonics for agent 1), so that Theta has 5 + 8 entries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.mission import load_mission, validate  # noqa: E402
+from models.simulate import simulate  # noqa: E402
+from models.spec import EllipseSpec, FourierSpec  # noqa: E402
+from policies.ipa import simulate_with_gradient  # noqa: E402
+from policies.trajectories import theta_of, with_theta  # noqa: E402
+
+
+def curve_mission():
+    root = Path(__file__).resolve().parents[1]
+    m = load_mission(root / "examples" / "case-ii.toml")
+    ellipse = EllipseSpec((5.0, 7.0), (2.6, 2.0), 0.0)  # passes the base (5, 5) at rho = -pi/2
+    fourier = FourierSpec((1.0, 1.0), (2.5, 0.6), (2.2, 0.4), (0.3, 1.1), (2.0, 0.2))
+    agents = (
+        dataclasses.replace(m.agents[0], motion=ellipse, start=(7.6, 7.0)),
+        dataclasses.replace(m.agents[1], motion=fourier, start=m.base.position),
+    )
+    return validate(dataclasses.replace(m, agents=agents))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    mission = curve_mission()
+    theta = theta_of(mission)
+    plain, ipa, fd = [], [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        simulate(mission, plot_samples=0)
+        t1 = time.perf_counter()
+        simulate_with_gradient(mission)
+        t2 = time.perf_counter()
+        for k in range(theta.size):
+            for sign in (1.0, -1.0):
+                th = theta.copy()
+                th[k] += sign * 1e-6
+                simulate(with_theta(mission, th), plot_samples=0)
+        t3 = time.perf_counter()
+        plain.append(t1 - t0)
+        ipa.append(t2 - t1)
+        fd.append(t3 - t2)
+    p, g, f = (statistics.median(x) for x in (plain, ipa, fd))
+    print(f"Theta has {theta.size} entries; medians over {args.repeats} runs")
+    print(f"plain simulation:            {p:.4f} s")
+    print(f"simulation + IPA gradient:   {g:.4f} s  ({g / p:.2f}x a plain simulation)")
+    print(f"central finite differences:  {f:.4f} s  ({f / g:.1f}x the IPA run)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

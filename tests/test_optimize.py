@@ -1,0 +1,217 @@
+"""The IPA optimizer (4.38): J decreases, every iterate is feasible, one history row per
+iteration; ``edmas optimize`` writes a mission that ``edmas simulate`` replays; ``edmas simulate
+--gradient`` reports the IPA gradient per agent. Short horizons keep this file fast."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.cli import main
+from models.mission import load_mission, mission_from_dict, validate
+from models.spec import EllipseSpec, FourierSpec
+from policies.ipa import simulate_with_gradient
+from policies.optimize import ellipse_mask, optimize, starting_mission
+from policies.trajectories import agent_theta, theta_of, with_theta
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = {
+    "name": "small", "kind": "harvesting", "horizon": 8.0, "space": [[0.0, 10.0], [0.0, 10.0]],
+    "base": {"position": [5.0, 5.0], "range": 0.5},
+    "targets": [{"position": [8.0, 7.0], "range": 0.5, "collect_rate": 20.0,
+                 "arrival": {"kind": "constant", "rate": 0.5}}],
+    "agents": [{"speed": 1.0, "deliver_rate": 100.0,
+                "motion": {"kind": "waypoints", "points": [[5.0, 5.0], [8.0, 7.0]], "loop": True}}],
+}
+
+TOML = """\
+name = "small"
+kind = "harvesting"
+horizon = 6.0
+space = [[0.0, 10.0], [0.0, 10.0]]
+seed = 3
+
+[base]
+position = [5.0, 5.0]
+range = 0.5
+
+[[targets]]
+position = [8.0, 7.0]
+range = 0.5
+collect_rate = 20.0
+arrival = { kind = "constant", rate = 0.5 }
+
+[[agents]]
+speed = 1.0
+deliver_rate = 100.0
+motion = { kind = "fourier", frequency = [1.0, 1.0], a = [1.5], b = [1.0], phase_x = [-1.5], phase_y = [-0.5] }
+"""
+
+
+def small(**changes):
+    data = json.loads(json.dumps(SMALL))
+    data.update(changes)
+    return mission_from_dict(data)
+
+
+def one_error_line(capsys, *needles: str) -> str:
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("edmas: error: "), lines
+    for needle in needles:
+        assert needle in lines[0], lines
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------- the optimizer
+
+
+@pytest.mark.parametrize("family", ["ellipse", "fourier"])
+def test_optimizer_decreases_J_with_one_row_per_iteration(family):
+    start = starting_mission(small(), family, harmonics=2)
+    result = optimize(start, iterations=5, tol=0.0)
+    h = result.history
+    assert list(h["iteration"]) == list(range(5)) and len(result.thetas) == 5
+    assert result.stopped == "iterations"
+    assert result.J_best < result.J_start
+    assert result.J_best == h["J"].min() == h["J"].iloc[result.best_iteration]
+    assert np.array_equal(result.theta, result.thetas[result.best_iteration])
+    assert (h["seed"] == 0).all()  # deterministic inflow: one sample path
+    J, _ = simulate_with_gradient(result.mission, seed=0)
+    assert J.summary["J"] == result.J_best
+
+
+def test_projection_keeps_every_iterate_valid():
+    # an ellipse touching the right wall, and a big first step: backtracking must act
+    motion = EllipseSpec((8.0, 6.0), (1.9, 0.3), 0.0)
+    agent = dataclasses.replace(small().agents[0], motion=motion, start=(9.9, 6.0))
+    mission = validate(dataclasses.replace(small(), agents=(agent,)))
+    result = optimize(mission, iterations=4, step=0.3, tol=0.0, min_axis=0.02)
+    axes = ellipse_mask(mission)
+    for theta in result.thetas:
+        validate(with_theta(mission, theta))  # raises if an iterate left the space
+        assert np.all(theta[axes] >= 0.02 * 10.0 - 1e-12)
+    assert len(result.history) == len(result.thetas)
+
+
+def test_stochastic_inflow_uses_a_fresh_sample_path_per_iteration():
+    targets = [dict(SMALL["targets"][0], arrival={"kind": "poisson", "rate": 2.0, "size": 0.25})]
+    start = starting_mission(small(targets=targets, horizon=5.0), "ellipse")
+    result = optimize(start, iterations=3, tol=0.0, seed=10)
+    assert list(result.history["seed"]) == [10, 11, 12]
+
+
+def test_starting_curves_are_valid_for_the_example_missions():
+    for case in ("case-i", "case-ii", "case-iii"):
+        mission = load_mission(ROOT / "examples" / f"{case}.toml")
+        for family, cls in (("ellipse", EllipseSpec), ("fourier", FourierSpec)):
+            start = starting_mission(mission, family, harmonics=3)
+            assert all(isinstance(a.motion, cls) for a in start.agents)
+            assert validate(start) == start
+            if family == "fourier":
+                assert all(len(a.motion.a) == 3 for a in start.agents)
+    # agents already flying the family keep their curve
+    kept = starting_mission(mission_from_dict({**SMALL, "agents": [
+        {"speed": 1.0, "deliver_rate": 100.0, "motion": {"kind": "fourier", "frequency": [1, 1],
+         "a": [1.5], "b": [1.0], "phase_x": [-1.5], "phase_y": [-0.5]}}]}), "fourier", 4)
+    assert agent_theta(kept.agents[0]).tolist() == [1.5, 1.0, -1.5, -0.5]
+
+
+def test_optimize_refuses_a_mission_without_curves():
+    with pytest.raises(ValueError, match="agents"):
+        optimize(small(), iterations=1)
+
+
+# ------------------------------------------------------------------------------- the CLI
+
+
+def test_optimize_cli_writes_a_mission_that_simulate_replays(tmp_path, capsys):
+    mission = tmp_path / "small.toml"
+    mission.write_text(TOML)
+    out = tmp_path / "opt"
+    assert main(["optimize", str(mission), "--family", "fourier", "--iterations", "3",
+                 "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert names == {"optimized.toml", "history.csv", "summary.json", "trajectories.png",
+                     "convergence.png", "queues.png"}
+    history = (out / "history.csv").read_text().splitlines()
+    assert history[0].startswith("iteration,seed,J,J1,J2,J3,J4,Jf,grad_norm,nu,step")
+    assert len(history) == 1 + 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["optimize"]["iterations"] == 3
+    assert summary["J"] <= summary["optimize"]["J_start"]
+    optimized = load_mission(out / "optimized.toml")
+    assert optimized.seed == 3
+    replay = tmp_path / "replay"
+    assert main(["simulate", str(out / "optimized.toml"), "--out", str(replay)]) == 0
+    again = json.loads((replay / "summary.json").read_text())
+    assert abs(again["J"] - summary["J"]) <= 1e-12
+    assert abs(summary["J"] - summary["optimize"]["J_best"]) <= 1e-12
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--family", "ellipse", "--harmonics", "2"], "--harmonics"),
+    (["--family", "spiral"], "--family"),
+    (["--family", "ellipse", "--iterations", "0"], "--iterations"),
+    ([], "--family"),
+])
+def test_optimize_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, field):
+    mission = tmp_path / "small.toml"
+    mission.write_text(TOML)
+    out = tmp_path / "sub" / "opt"
+    assert main(["optimize", str(mission), "--out", str(out), *args]) == 2
+    one_error_line(capsys, field)
+    assert not (tmp_path / "sub").exists()
+
+
+def test_simulate_gradient_matches_the_estimator(tmp_path):
+    path = tmp_path / "two.toml"
+    text = TOML + """
+[[agents]]
+speed = 1.0
+deliver_rate = 100.0
+motion = { kind = "waypoints", points = [[5.0, 5.0], [8.0, 7.0]], loop = true }
+
+[[agents]]
+speed = 1.0
+deliver_rate = 100.0
+motion = { kind = "ellipse", center = [6.5, 6.0], axes = [1.8, 0.6], orientation = 0.6 }
+"""
+    path.write_text(text)
+    for form in ("exact", "thesis"):
+        out = tmp_path / form
+        assert main(["simulate", str(path), "--gradient", "--ipa", form, "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        mission = load_mission(path)
+        result, estimator = simulate_with_gradient(mission, seed=3, exact=form == "exact",
+                                                   plot_samples=1000)
+        assert summary["J"] == result.summary["J"]
+        gradient = summary["gradient"]
+        assert gradient == estimator.by_agent()
+        assert gradient[1] is None
+        assert set(gradient[0]) == {"a", "b", "phase_x", "phase_y"}
+        assert len(gradient[0]["a"]) == len(mission.agents[0].motion.a)
+        assert set(gradient[2]) == {"center", "axes", "orientation"}
+        assert len(gradient[2]["center"]) == 2 and len(gradient[2]["axes"]) == 2
+        flat = [*gradient[0]["a"], *gradient[0]["b"], *gradient[0]["phase_x"], *gradient[0]["phase_y"],
+                *gradient[2]["center"], *gradient[2]["axes"], gradient[2]["orientation"]]
+        assert np.allclose(flat, estimator.gradient(), rtol=0, atol=0)
+        assert summary["ipa"] == form
+    assert theta_of(mission).size == 9
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--gradient", "--engine", "time", "--dt", "0.01"], "--gradient"),
+    (["--ipa", "thesis"], "--ipa"),
+])
+def test_simulate_gradient_bad_combinations(tmp_path, capsys, args, field):
+    path = tmp_path / "small.toml"
+    path.write_text(TOML)
+    out = tmp_path / "sub" / "out"
+    assert main(["simulate", str(path), "--out", str(out), *args]) == 2
+    one_error_line(capsys, field)
+    assert not (tmp_path / "sub").exists()
