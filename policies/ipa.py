@@ -34,7 +34,6 @@ from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode
 from models.motion import CurveMotion
 
 IDLING_LEVELS = 24  # graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
-IDLING_TOL = 1e-10  # absolute tolerance of int dI_j dt per unit time
 
 
 class IPAEstimator:
@@ -109,14 +108,12 @@ class IPAEstimator:
             self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
             if s.delivers and self.P:
                 # dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
-                # near the mode's ends, and spikes where a path grazes a range circle inside a
-                # mode: it depends on positions only, so integrate it adaptively
-                def g3(t: np.ndarray) -> np.ndarray:
-                    return sum(self._idling_gradient(j, s.motions[j].position(t), self.ds(j, t))
-                               for j in range(s.N) if self.slices[j] is not None)
-
-                tol = IDLING_TOL * (seg.end - seg.start)
-                self.integrals[2] += quadrature.adaptive(g3, seg.start, seg.end, QUAD_PANEL, tol, levels=IDLING_LEVELS) / s.objective.norm.M_I
+                # near the mode's ends, far closer than the objective's grading reaches: it
+                # depends on positions only, so integrate it on a deeper graded mesh
+                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=IDLING_LEVELS)
+                g3 = sum(self._idling_gradient(j, s.motions[j].position(t3), self.ds(j, t3))
+                         for j in range(s.N) if self.slices[j] is not None)
+                self.integrals[2] += w3 @ g3 / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
         self.mode = mode
 
