@@ -55,12 +55,6 @@ def nodes(
     return t, weights
 
 
-def integrate(f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float) -> float:
-    """The integral of a smooth vectorized ``f`` over [a, b]."""
-    t, w = nodes(a, b, max_panel)
-    return float(w @ f(t)) if t.size else 0.0
-
-
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
     """The integrals of ``f`` from ``a`` to each of the ``ts`` (any order, all >= a).
 

@@ -257,30 +257,35 @@ class TestFirstRoot:
 
 
 # ---------------------------------------------------------------------------- quadrature
+def _integrate(f, a, b, panel):
+    t, w = quadrature.nodes(a, b, panel)
+    return float(w @ f(t))
+
+
 class TestQuadrature:
     @settings(max_examples=60, deadline=None)
     @given(
         coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=21),
         a=st.floats(-3, 3), length=st.floats(0.01, 4), panel=st.floats(0.05, 5),
     )
-    def test_integrate_polynomial(self, coefs, a, length, panel):
+    def test_nodes_integrate_polynomial(self, coefs, a, length, panel):
         b = a + length
         p = np.polynomial.Polynomial(coefs)
         P = p.integ()
         exact = P(b) - P(a)
-        got = quadrature.integrate(lambda t: p(t), a, b, panel)
+        got = _integrate(p, a, b, panel)
         scale = np.polynomial.Polynomial(np.abs(coefs)).integ()
         bound = max(abs(a), abs(b))
         assert abs(got - exact) <= 1e-12 * max(1.0, float(scale(bound) * 2))
 
     @pytest.mark.parametrize("a,b,panel", [(0.0, 1.0, 0.25), (-2.0, 3.0, 10.0), (1.0, 7.0, 0.5)])
-    def test_integrate_exp(self, a, b, panel):
+    def test_nodes_integrate_exp(self, a, b, panel):
         exact = math.exp(b) - math.exp(a)
-        assert quadrature.integrate(np.exp, a, b, panel) == pytest.approx(exact, rel=1e-12)
+        assert _integrate(np.exp, a, b, panel) == pytest.approx(exact, rel=1e-12)
 
-    def test_integrate_empty(self):
-        assert quadrature.integrate(np.exp, 2.0, 2.0, 0.1) == 0.0
-        assert quadrature.integrate(np.exp, 3.0, 2.0, 0.1) == 0.0
+    def test_nodes_of_an_empty_interval(self):
+        assert quadrature.nodes(2.0, 2.0, 0.1)[0].size == 0
+        assert quadrature.nodes(3.0, 2.0, 0.1)[0].size == 0
 
     @settings(max_examples=60, deadline=None)
     @given(
