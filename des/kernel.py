@@ -72,7 +72,6 @@ class Simulation:
         self._apply = apply
         self._rank = rank
         self._signals: dict[Hashable, simpy.Event] = {}
-        self._components: dict[Hashable, Component] = {}
         self._last_time, self._same_time = -1.0, 0
         self.bus = EventBus(self._bookkeeping, view)
         self.bus.subscribe(self.trace)
@@ -92,7 +91,6 @@ class Simulation:
         self.replan(self._apply(event))
 
     def add(self, key: Hashable, component: Component) -> None:
-        self._components[key] = component
         self.env.process(self._run(key, component))
 
     def replan(self, keys: set[Hashable]) -> None:

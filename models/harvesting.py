@@ -116,10 +116,6 @@ class HarvestingView:
     def mode(self) -> Mode:
         return self._s.mode()
 
-    def rates(self, mode: Mode | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Instantaneous flows (X', Z', Y') now, under ``mode`` (default: the current one)."""
-        return self._s.rates(self._s.time, self._s.mode() if mode is None else mode)
-
     def on_segment(self, callback: Callable[[Segment], None]) -> None:
         """Have ``callback`` receive every integrated :class:`Segment` (e.g. an estimator that
         integrates along the path); it only reads."""

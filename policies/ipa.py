@@ -32,6 +32,7 @@ from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
 from models.motion import CurveMotion
+from models.simulate import simulate
 
 IDLING_LEVELS = 24  # graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
 
@@ -241,7 +242,5 @@ class IPAEstimator:
 def simulate_with_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
     """Run ``mission`` on the event engine with an :class:`IPAEstimator` attached; returns the
     :class:`models.simulate.RunResult` and the estimator (``.gradient()``, ``.by_agent()``)."""
-    from models.simulate import simulate
-
     result = simulate(mission, seed=seed, plot_samples=plot_samples, attach=[lambda system: IPAEstimator(system, exact)])
     return result, result.attached[0]

@@ -1,0 +1,34 @@
+"""IPA against central finite differences on the 50 random pairs of tests/test_ipa.py:
+share of coordinates within 1e-3, median and worst error, for the exact and thesis forms.
+
+    python benchmarks/ipa_accuracy.py        (about 1-2 minutes)
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+
+from policies.ipa import simulate_with_gradient  # noqa: E402
+from test_ipa import _finite_differences, _pairs, _relative  # noqa: E402
+
+
+def main() -> int:
+    exact, thesis = [], []
+    for mission in _pairs():
+        fd = _finite_differences(mission)
+        exact.append(_relative(simulate_with_gradient(mission)[1].gradient(), fd))
+        thesis.append(_relative(simulate_with_gradient(mission, exact=False)[1].gradient(), fd))
+    for name, errors in (("exact", np.concatenate(exact)), ("thesis (A.31)", np.concatenate(thesis))):
+        print(f"{name:14s} {errors.size} coordinates: {np.mean(errors <= 1e-3):.1%} within 1e-3, "
+              f"median {np.median(errors):.2e}, worst {errors.max():.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
