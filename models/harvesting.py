@@ -132,6 +132,9 @@ class HarvestingView:
 class HarvestingSystem:
     """One sample path of the harvesting (or collection) hybrid system."""
 
+    # sigma - mu p within RATE_TOL * mu of 0 counts as 0: the resolution of the xi events
+    RATE_TOL = 1e-13
+
     def __init__(self, spec: MissionSpec, seed: int) -> None:
         self.spec = spec
         self.T = spec.horizon
@@ -430,7 +433,7 @@ class HarvestingSystem:
     def _xi_plus_time(self, i: int, c: int, t_end: float) -> float | None:
         """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5)."""
         t = self._rate_crossing(i, c, t_end, rising=True)
-        if t is None or self._sigma(i, t) <= 0.0:  # without inflow X_i stays at 0
+        if t is None or self._sigma(i, t) <= self.RATE_TOL * self.mu[i, c]:  # X_i stays at 0
             return None
         return t
 
@@ -467,10 +470,17 @@ class HarvestingSystem:
         def g(t: float) -> float:
             return sign * (mu * self._p(i, c, t) - self._sigma(i, t))
 
-        def dg(t: float) -> float:
-            rel = motion.position(t) - w
+        def dg(t: float, right: bool = False) -> float:
+            """g'(t); p's term is kept outside the disk (a conservative slope for the
+            advancement) unless ``right`` asks for the true right derivative."""
+            rel, vel = motion.position(t) - w, motion.velocity(t)
             d = float(np.linalg.norm(rel))
-            ddist = float(rel @ motion.velocity(t)) / d if d > 0.0 else -v
+            if d > 0.0:
+                ddist = float(rel @ vel) / d
+            else:  # at the centre d grows at the speed flown
+                ddist = float(np.linalg.norm(vel)) if right else -v
+            if right and (d > r or (d == r and ddist >= 0.0)):
+                ddist = 0.0  # p stays 0 just after t
             return sign * (-(mu / r) * ddist - arr.slope(t))
 
         def bound(t: float) -> tuple[float, float]:
@@ -478,15 +488,25 @@ class HarvestingSystem:
             d = float(np.linalg.norm(motion.position(t) - w))
             return (t + d / (2.0 * v), (mu / r) * (2.0 * v * v / d + acc)) if d > 0.0 else (t, np.inf)
 
-        gtol, xtol = 1e-13 * mu, 1e-12 * max(1.0, self.T)
+        gtol, xtol = self.RATE_TOL * mu, 1e-12 * max(1.0, self.T)
         lipschitz = mu * v / r + arr.slope_bound()
         t = a
-        if g(a) <= gtol:  # on the crossing now: g rises through 0, skip past it
+        if g(a) <= gtol:  # on a crossing now: where g falls, it is this one; else skip it
             window, K = bound(a)
-            slope = dg(a)
-            if not slope > 0.0 or not np.isfinite(K):
+            slope = dg(a, right=True)
+            if slope == 0.0:  # a tangency: the sign of g' just after it decides
+                slope = dg(min(a + eps, t_end), right=True)
+            if slope < 0.0:
+                return a
+            if slope == 0.0:
                 return a if rising else None
-            t = min(a + slope / K, window)
+            if np.isfinite(K):
+                t = min(a + slope / K, window)
+            else:  # at the target's centre there is no curvature bound: step until g clears gtol
+                s = eps
+                while a + s < t_end and g(a + s) <= gtol:
+                    s *= 2.0
+                t = min(a + s, t_end)
         cuts = np.unique(np.concatenate(([t], motion.breakpoints(t, t_end), arr.breakpoints(t, t_end), [t_end])))
         for lo, hi in zip(cuts[:-1], cuts[1:]):
             t = lo

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from scipy.integrate import IntegrationWarning, quad
 from scipy.optimize import brentq, minimize_scalar
 
 from models.mission import MissionError, load_mission, mission_from_dict
+from models.spec import AgentSpec, ArrivalSpec, BaseSpec, EllipseSpec, MissionSpec, TargetSpec, WaypointsSpec
 from models.simulate import simulate
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -307,6 +309,37 @@ class Invariants:
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(spec=random_missions(), seed=st.integers(0, 2**31 - 1))
 def test_conservation_and_event_logic_on_random_missions(spec, seed):
+    check_invariants(spec, seed)
+
+
+def _found_mission(arrivals, agent_motion, starts, targets_at, mu):
+    """A mission of the shape hypothesis generates (space 20 x 20, T = 8, unit ranges)."""
+    targets = tuple(TargetSpec(position=p, range=1.0, collect_rate=mu, arrival=a, initial=0.0, weight=1.0)
+                    for p, a in zip(targets_at, arrivals))
+    agents = tuple(AgentSpec(start=s, speed=1.0, motion=agent_motion, deliver_rate=1.0) for s in starts)
+    return MissionSpec(kind="harvesting", horizon=8.0, space=((0.0, 20.0), (0.0, 20.0)), targets=targets,
+                       agents=agents, base=BaseSpec(position=(7.0, 7.0), range=1.0), q=0.5)
+
+
+_RAMP = ArrivalSpec(kind="piecewise-linear", size=1.0, mean=2.0, period=0.5, spread=2.0)
+_AT_CENTRE = WaypointsSpec(points=((10.0, 7.0),), loop=False)
+
+
+@pytest.mark.parametrize("spec, seed", [
+    # an agent entering a disk tangentially just as X_i leaves 0 under a negligible inflow
+    (_found_mission([ArrivalSpec(kind="constant", rate=0.0)] * 2
+                    + [ArrivalSpec(kind="piecewise-linear", size=1.0, mean=5e-324, period=1.0, spread=0.0)],
+                    EllipseSpec(center=(9.0, 7.0), axes=(2.0, 1.0), orientation=0.0),
+                    [(11.0, 7.0)] * 3, [(11.0, 7.0), (10.0, 7.0), (10.0, 7.0)], 1.0), 0),
+    # an agent parked on the target's centre (d = 0: no curvature bound) under a ramping sigma
+    (_found_mission([_RAMP], _AT_CENTRE, [(10.0, 7.0)], [(10.0, 7.0)], 3.0), 0),
+    (_found_mission([replace(_RAMP, period=1.0)], _AT_CENTRE, [(10.0, 7.0)], [(10.0, 7.0)], 3.0), 1),
+])
+def test_conservation_on_missions_hypothesis_found(spec, seed):
+    check_invariants(spec, seed)
+
+
+def check_invariants(spec, seed):
     inv = Invariants(spec)
     res = simulate(spec, seed=seed, listeners=[inv], plot_samples=0)
     assert not inv.failures, inv.failures[:5]
