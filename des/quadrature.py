@@ -55,6 +55,39 @@ def nodes(
     return t, weights
 
 
+@lru_cache(maxsize=8)
+def _integration_matrix(order: int) -> np.ndarray:
+    """A with (A f)_k = int_{-1}^{x_k} q for q the polynomial interpolating f at the
+    Gauss-Legendre points x (exact for degree < order): the spectral integration matrix."""
+    x, _ = _reference(order)
+    V = np.polynomial.legendre.legvander(x, order - 1)  # V[k, m] = P_m(x_k)
+    integrated = np.polynomial.legendre.legint(np.eye(order), lbnd=-1.0)  # columns: int_{-1} P_m
+    return np.polynomial.legendre.legval(x, integrated).T @ np.linalg.inv(V)
+
+
+def running(
+    values: np.ndarray, a: float, b: float, max_panel: float, order: int = ORDER, levels: int = GRADING_LEVELS
+) -> np.ndarray:
+    """Integrals from a to each node of :func:`nodes` (a, b, ...) and to b, from the integrand's
+    ``values`` at those nodes (shape (n, ...)); returns shape (n + 1, ...).
+
+    Within a panel the integrand is replaced by its interpolant at the panel's nodes, so the
+    cost is the n evaluations the rule already needs, where :func:`cumulative` on the same
+    points would evaluate ``order`` times more; the accuracy is that of the panel's rule.
+    """
+    values = np.asarray(values, dtype=float)
+    if b <= a:
+        return np.zeros((1,) + values.shape[1:])
+    half = 0.5 * np.diff(_edges(a, b, max_panel, levels))
+    f = values.reshape((half.size, order) + values.shape[1:])
+    scale = half.reshape((-1, 1) + (1,) * (values.ndim - 1))
+    inside = np.einsum("kl,pl...->pk...", _integration_matrix(order), f) * scale
+    whole = np.einsum("l,pl...->p...", _reference(order)[1], f) * scale[:, 0]
+    before = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
+    out = (inside + before[:-1, None]).reshape(values.shape)
+    return np.concatenate((out, before[-1:]))
+
+
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
     """The integrals of ``f`` from ``a`` to each of the ``ts`` (any order, all >= a).
 

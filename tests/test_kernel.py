@@ -302,6 +302,29 @@ class TestQuadrature:
         scale = np.polynomial.Polynomial(np.abs(coefs)).integ()(abs(a) + 3.0) * 2
         np.testing.assert_allclose(got, exact, rtol=0, atol=1e-12 * max(1.0, scale))
 
+    @settings(max_examples=60, deadline=None)
+    @given(
+        coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=quadrature.ORDER),
+        a=st.floats(-3, 3), length=st.floats(0.01, 4), panel=st.floats(0.05, 5),
+    )
+    def test_running_is_exact_for_polynomials_below_the_order(self, coefs, a, length, panel):
+        b = a + length
+        p = np.polynomial.Polynomial(coefs)
+        P = p.integ()
+        t, _ = quadrature.nodes(a, b, panel)
+        got = quadrature.running(np.stack((p(t), 2.0 * p(t)), axis=-1), a, b, panel)
+        exact = np.append(P(t), P(b)) - P(a)
+        scale = np.polynomial.Polynomial(np.abs(coefs)).integ()(max(abs(a), abs(b))) * 2
+        np.testing.assert_allclose(got[:, 0], exact, rtol=0, atol=1e-12 * max(1.0, scale))
+        np.testing.assert_allclose(got[:, 1], 2.0 * got[:, 0], rtol=1e-15, atol=1e-300)
+
+    def test_running_matches_cumulative_on_a_graded_mesh(self):
+        a, b = 0.5, 3.0
+        t, _ = quadrature.nodes(a, b, 0.25, levels=24)
+        f = lambda u: np.sqrt(u - 0.4) * np.cos(3 * u)  # noqa: E731
+        want = quadrature.cumulative(f, a, np.append(t, b))
+        np.testing.assert_allclose(quadrature.running(f(t), a, b, 0.25, levels=24), want, rtol=0, atol=1e-12)
+
     def test_cumulative_exp(self):
         rng = np.random.default_rng(5)
         ts = rng.uniform(-1.0, 4.0, size=50)
