@@ -500,13 +500,15 @@ class HarvestingSystem:
                 return a
             if slope == 0.0:
                 return a if rising else None
+            # the bounds hold only up to the next kink of the motion or of sigma
+            kink = float(np.concatenate((motion.breakpoints(a, t_end), arr.breakpoints(a, t_end), [t_end])).min())
             if np.isfinite(K):
-                t = min(a + slope / K, window)
+                t = min(a + slope / K, window, kink)
             else:  # at the target's centre there is no curvature bound: step until g clears gtol
                 s = eps
-                while a + s < t_end and g(a + s) <= gtol:
+                while a + s < kink and g(a + s) <= gtol:
                     s *= 2.0
-                t = min(a + s, t_end)
+                t = min(a + s, kink)
         cuts = np.unique(np.concatenate(([t], motion.breakpoints(t, t_end), arr.breakpoints(t, t_end), [t_end])))
         for lo, hi in zip(cuts[:-1], cuts[1:]):
             t = lo

@@ -312,11 +312,11 @@ def test_conservation_and_event_logic_on_random_missions(spec, seed):
     check_invariants(spec, seed)
 
 
-def _found_mission(arrivals, agent_motion, starts, targets_at, mu):
-    """A mission of the shape hypothesis generates (space 20 x 20, T = 8, unit ranges)."""
-    targets = tuple(TargetSpec(position=p, range=1.0, collect_rate=mu, arrival=a, initial=0.0, weight=1.0)
+def _found_mission(arrivals, agent_motion, starts, targets_at, mu, r=1.0, speed=1.0):
+    """A mission of the shape hypothesis generates (space 20 x 20, T = 8)."""
+    targets = tuple(TargetSpec(position=p, range=r, collect_rate=mu, arrival=a, initial=0.0, weight=1.0)
                     for p, a in zip(targets_at, arrivals))
-    agents = tuple(AgentSpec(start=s, speed=1.0, motion=agent_motion, deliver_rate=1.0) for s in starts)
+    agents = tuple(AgentSpec(start=s, speed=speed, motion=agent_motion, deliver_rate=1.0) for s in starts)
     return MissionSpec(kind="harvesting", horizon=8.0, space=((0.0, 20.0), (0.0, 20.0)), targets=targets,
                        agents=agents, base=BaseSpec(position=(7.0, 7.0), range=1.0), q=0.5)
 
@@ -334,6 +334,13 @@ _AT_CENTRE = WaypointsSpec(points=((10.0, 7.0),), loop=False)
     # an agent parked on the target's centre (d = 0: no curvature bound) under a ramping sigma
     (_found_mission([_RAMP], _AT_CENTRE, [(10.0, 7.0)], [(10.0, 7.0)], 3.0), 0),
     (_found_mission([replace(_RAMP, period=1.0)], _AT_CENTRE, [(10.0, 7.0)], [(10.0, 7.0)], 3.0), 1),
+    # X_i leaves 0 just before the agent turns at a waypoint and heads back in: the step past
+    # the crossing must stop at the corner
+    (_found_mission([replace(_RAMP, mean=1.4409266404264442, period=2.3722516729792202, spread=0.0)],
+                    WaypointsSpec(points=((9.456420364528663, 7.159820465268244), (9.464658229429713, 6.525601396191993),
+                                          (9.456420364528663, 7.159820465268244)), loop=True),
+                    [(9.456420364528663, 7.159820465268244)], [(9.464658229429713, 6.982698067724138)], 12.0,
+                    r=0.5, speed=0.5695136787260239), 0),
 ])
 def test_conservation_on_missions_hypothesis_found(spec, seed):
     check_invariants(spec, seed)
