@@ -29,7 +29,7 @@ METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 
 ENGINES = ("event", "time")
 IPA_FORMS = ("exact", "thesis")
-FAMILIES = ("ellipse", "fourier")
+FAMILIES = ("ellipse", "fourier", "ellipses")
 
 
 class UsageError(Exception):
@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="exact ds/dTheta (default) or the thesis's form (A.31), rho held fixed")
     crh = sim.add_argument_group("MRCP controller (missions of kind mrcp only)")
     crh.add_argument("--policy", metavar="NAME",
-                     help="controller by name (default: crh, the new CRH of thesis Section 2.4)")
+                     help="controller by name: crh (default), the new CRH of thesis Section "
+                     "2.4, or crh-original, the original CRH of Section 2.3")
     crh.add_argument("--lookahead", type=_positive_int, metavar="K",
                      help="look-ahead steps K of Algorithm 2 (default 1)")
     crh.add_argument("--gamma", type=_unit_float, metavar="G",
@@ -93,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="re-solve at events (default) or every --period time units")
     crh.add_argument("--period", type=_positive_float, metavar="P",
                      help="re-solve period of --replan time (required there)")
+    crh.add_argument("--refine", choices=("none", "2opt"),
+                     help="reward-to-go tours: greedy (none, default) or improved by 2-opt "
+                     "(thesis 5.1.1)")
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
@@ -115,7 +119,11 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
     opt.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     opt.add_argument("--family", choices=FAMILIES, required=True,
-                     help="trajectory family: ellipse (4.70) or fourier (4.74)")
+                     help="trajectory family: ellipse (4.70), fourier (4.74), or ellipses: "
+                     "E ellipses per agent in sequence through the base (Section 4.3)")
+    opt.add_argument("--ellipses", type=_ellipses_count, metavar="E|auto",
+                     help="ellipses per agent of --family ellipses (default 1); auto: the search "
+                     "of Section 4.3, E = 1, 2, ... until E + 1 is no better than E")
     opt.add_argument("--harmonics", type=_positive_int, metavar="N",
                      help="harmonics of a built Fourier start curve (default 2; --family fourier)")
     opt.add_argument("--iterations", type=_positive_int, default=50, metavar="N",
@@ -158,7 +166,7 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 # --- commands -----------------------------------------------------------------------------------
 
 
-CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period")
+CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period", "refine")
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -219,9 +227,11 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     name = args.policy or "crh"
     if name not in policy_names():
         raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(policy_names())}")
-    params = {key: getattr(args, key) for key in ("lookahead", "gamma", "delta", "replan", "period")
-              if getattr(args, key) is not None}
-    policy = make_policy(name, **params)
+    params = {key: getattr(args, key) for key in CRH_OPTIONS[1:] if getattr(args, key) is not None}
+    try:
+        policy = make_policy(name, **params)
+    except ValueError as exc:  # e.g. "lookahead: does not apply to the original CRH"
+        raise UsageError(f"--{exc}") from None
     seed = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.plots_mrcp import plot_mrcp_trajectories
@@ -296,12 +306,16 @@ def _optimize(args: argparse.Namespace) -> int:
         raise UsageError("kind: optimize applies to harvesting and collection missions, not mrcp")
     if args.harmonics is not None and args.family != "fourier":
         raise UsageError("--harmonics: only applies to --family fourier")
+    if args.ellipses is not None and args.family != "ellipses":
+        raise UsageError("--ellipses: only applies to --family ellipses")
     seed = _seed(args.seed, mission)
     from models.mission import MissionError
-    from policies.optimize import optimize, starting_mission
+    from policies.optimize import optimize, search_ellipses, starting_mission
 
+    search = args.ellipses == "auto"
+    count = 1 if search or args.ellipses is None else args.ellipses
     try:
-        start = starting_mission(mission, args.family, args.harmonics or 2)
+        start = starting_mission(mission, args.family, args.harmonics or 2, ellipses=count)
     except MissionError as exc:
         raise UsageError(str(exc)) from None
     _check_out(args.out)
@@ -316,8 +330,17 @@ def _optimize(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     with _staged(args.out) as tmp:
-        found = optimize(start, iterations=args.iterations, step=args.step, tol=args.tol,
-                         seed=seed, exact=args.ipa == "exact", progress=progress)
+        options = dict(iterations=args.iterations, step=args.step, tol=args.tol, seed=seed,
+                       exact=args.ipa == "exact", progress=progress)
+        tried: list = []
+        if search:
+            try:
+                tried, best_index = search_ellipses(mission, **options)
+            except MissionError as exc:
+                raise UsageError(str(exc)) from None
+            count, found = tried[best_index]
+        else:
+            found = optimize(start, **options)
         best = dataclasses.replace(found.mission, seed=seed)
         (tmp / "optimized.toml").write_text(dump_toml(best), encoding="utf-8")
         write_frame_csv(found.history, tmp / "history.csv")
@@ -328,6 +351,10 @@ def _optimize(args: argparse.Namespace) -> int:
             "best_iteration": found.best_iteration, "stopped": found.stopped,
             "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa,
             "wall_time_s": wall}
+        if args.family == "ellipses":
+            result.summary["optimize"]["ellipses"] = count
+            result.summary["optimize"]["search"] = [
+                {"ellipses": e, "J_best": r.J_best, "iterations": len(r.history)} for e, r in tried]
         write_json(result.summary, tmp / "summary.json")
         plot_trajectories(result, tmp / "trajectories.png")
         plot_queues(result, tmp / "queues.png")
@@ -460,6 +487,16 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return value
+
+
+def _ellipses_count(text: str) -> int | str:
+    """``--ellipses``: an integer >= 1 or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 or auto, got {text!r}") from None
 
 
 def _nonnegative_int(text: str) -> int:

@@ -243,3 +243,8 @@ def case_iii(out_dir: Path, quick: bool) -> ExperimentOutput:
 
 # Chapter 2 experiments register themselves on import (they need the names above).
 from analysis import experiments_mrcp  # noqa: E402,F401
+from analysis import experiments_crh_original  # noqa: E402,F401
+from analysis import experiments_lookahead  # noqa: E402,F401
+from analysis import experiments_optimized  # noqa: E402,F401
+from analysis import experiments_excitation  # noqa: E402,F401
+from analysis import experiments_table43  # noqa: E402,F401

@@ -47,15 +47,26 @@ def tsplib_dir() -> Path:
                           "../shared/tsplib with att48.tsp ...)")
 
 
-def crh_tour(instance: Any, lookahead: int, sensing: float | None = None) -> tuple[np.ndarray, Any]:
-    """Run the new CRH (gamma = 0) on the instance's mission (Section 2.6); return the closed
-    tour as node indexes (node 0 first) and the run."""
+def crh_tour(instance: Any, lookahead: int, sensing: float | None = None,
+             refine: str = "none") -> tuple[np.ndarray, Any]:
+    """Run the new CRH (gamma = 0; ``refine = "2opt"``: its reward-to-go tours improved by
+    2-opt, thesis 5.1.1) on the instance's mission (Section 2.6); return the closed tour as node
+    indexes (node 0 first) and the run."""
     from models.mrcp import run_mrcp
     from models.tsplib import tsp_mission
     from policies.crh import Crh
 
-    run = run_mrcp(tsp_mission(instance, sensing), Crh(lookahead=lookahead, gamma=0.0))
+    run = run_mrcp(tsp_mission(instance, sensing), Crh(lookahead=lookahead, gamma=0.0,
+                                                        refine=refine))
     return np.array([0] + [i + 1 for i in run.summary["tours"][0]]), run
+
+
+def euclidean(instance: Any) -> np.ndarray:
+    """Unrounded Euclidean distances between the instance's nodes: the thesis's Table 2.1 lists
+    CRH tour lengths in this metric, truncated (our tours match it there, see the page)."""
+    from policies.crh_terms import distances
+
+    return distances(instance.coords, instance.coords)
 
 
 def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[tuple[Any, str]]]:
@@ -69,13 +80,16 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
     n = instance.dimension
     side = float(np.ptp(instance.coords, axis=0).max())
     tours, runs = {}, {}
-    for key, k, sensing in (("crh_2step", 2, None), ("crh_3step", 3, None),
-                            ("limited_2step", 2, SENSING_FRACTION * side),
-                            ("limited_3step", 3, SENSING_FRACTION * side)):
-        tours[key], runs[key] = crh_tour(instance, k, sensing)
+    for key, k, sensing, refine in (("crh_2step", 2, None, "none"), ("crh_3step", 3, None, "none"),
+                                    ("limited_2step", 2, SENSING_FRACTION * side, "none"),
+                                    ("limited_3step", 3, SENSING_FRACTION * side, "none"),
+                                    ("crh_2opt_2step", 2, None, "2opt"),
+                                    ("crh_2opt_3step", 3, None, "2opt")):
+        tours[key], runs[key] = crh_tour(instance, k, sensing, refine)
         if not is_closed_tour(tours[key], n):
             raise RuntimeError(f"{name}: {key} tour is not a closed tour through every city")
     wall = time.perf_counter() - started
+    exact = {key: tour_length(euclidean(instance), tours[key]) for key in ("crh_2step", "crh_3step")}
     metrics = ["EUC_2D", "ATT"] if instance.edge_weight_type == "ATT" else ["EUC_2D"]
     rows = []
     for metric in metrics:
@@ -85,6 +99,7 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
         lengths = {key: tour_length(D, tour) for key, tour in tours.items()}
         limited = min(lengths["limited_2step"], lengths["limited_3step"])
         best = min(lengths["crh_2step"], lengths["crh_3step"], limited)
+        refined = min(lengths["crh_2opt_2step"], lengths["crh_2opt_3step"])
         nn = nearest_neighbour(D)
         thesis = THESIS_TABLE_2_1[name] if metric == "EUC_2D" else (np.nan,) * 5
         rows.append({
@@ -92,9 +107,16 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
             "optimal": optimal, "crh_2step": lengths["crh_2step"],
             "crh_3step": lengths["crh_3step"], "limited_range": limited,
             "min_error_pct": 100.0 * (best - optimal) / optimal,
+            "crh_2opt_2step": lengths["crh_2opt_2step"], "crh_2opt_3step": lengths["crh_2opt_3step"],
+            "crh_2opt": refined, "min_error_2opt_pct": 100.0 * (refined - optimal) / optimal,
+            "crh_2step_exact": exact["crh_2step"], "crh_3step_exact": exact["crh_3step"],
             "nearest_neighbour": tour_length(D, nn), "nn_2opt": tour_length(D, two_opt(D, nn)),
             "metric": metric, "optimal_from": "opt.tour" if opt_file.is_file() else "TSPLIB table",
-            "replans_3step": runs["crh_3step"].summary["replans"], "wall_time_s": wall,
+            "replans_3step": runs["crh_3step"].summary["replans"],
+            "replans_2opt_2step": runs["crh_2opt_2step"].summary["replans"],
+            "replans_2opt_3step": runs["crh_2opt_3step"].summary["replans"],
+            "mission_time_2opt_2step": runs["crh_2opt_2step"].summary["mission_time"],
+            "wall_time_s": wall,
             "thesis_optimal": thesis[0], "thesis_crh_2step": thesis[1],
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
             "thesis_min_error_pct": thesis[4],
@@ -125,6 +147,11 @@ def table_2_1(out_dir: Path, quick: bool) -> ExperimentOutput:
     ours = euc["min_error_pct"]
     theirs = euc["thesis_min_error_pct"]
     at_or_under = int((ours <= theirs + 1e-9).sum())
+    refined = euc["min_error_2opt_pct"]
+    combined = np.minimum(ours, refined)
+    same = [f"{r.instance} {k}-step" for r in euc.itertuples() for k in (2, 3)
+            if abs(getattr(r, f"crh_{k}step_exact") - getattr(r, f"thesis_crh_{k}step")) < 1.0]
+    chatter = euc.loc[euc["replans_2opt_2step"] > 10 * euc["replans_3step"], "instance"].tolist()
     body = f"""\
 One agent at speed 1 starts and ends at city 1 (the base); every other city is a target of
 reward 1 with a linear discount (alpha = 1) whose deadline, n times the bounding-box diagonal,
@@ -144,6 +171,27 @@ such as capture radius and tie rules, are not given).
 Mean minimum error (EUC_2D rows): **edmas {ours.mean():.2f}%**, thesis {theirs.mean():.2f}%;
 instances at or under the thesis's minimum error: {at_or_under} of {len(euc)}.
 Every CRH tour was checked to be a closed tour through every city once.
+
+**Exact matches with the thesis.** The thesis's CRH lengths appear to be unrounded Euclidean
+lengths cut to integers (not TSPLIB's rounded EUC_2D): `crh_2step_exact` / `crh_3step_exact`
+are our tours in that metric, and {len(same)} of {2 * len(euc)} thesis numbers are within 1 of
+ours ({", ".join(same) or "none"}). The method is reproduced where the thesis's run is; the other
+differences come from details the thesis does not give (none of: the leg to the first target
+omitted from (2.28), J_Step accumulated over siblings as Algorithm 2's pseudo-code reads, the
+last instead of the first maximum, exact instead of tolerant active-set ties, reproduced the
+other numbers; deeper look-ahead did not either).
+
+**2-opt-refined reward-to-go** (`refine = "2opt"`, thesis 5.1.1): `crh_2opt_2step`,
+`crh_2opt_3step` and their best `crh_2opt`, whose error is `min_error_2opt_pct`: mean
+**{refined.mean():.2f}%** (best of the original and refined columns: {combined.mean():.2f}%);
+instances where it beats the original minimum error: {int((refined < ours - 1e-9).sum())} of
+{len(euc)}. It does not win everywhere: the CRH maximizes the reward, sum of (1 - t_i / D), i.e.
+it minimizes the sum of collection times (a latency objective), and a shorter estimated tour
+is not always a better latency estimate. Runs whose 2-step refined controller chattered (more
+than 10 times the decisions of the plain 3-step run; it bounces between two equidistant targets
+at the multiple-immediate-target events until it breaks out, a long `mission_time_2opt_2step`):
+{", ".join(chatter) or "none"}; their tour order stays a closed tour, so the length is still
+reported.
 Wall time of the whole table: {wall:.1f} s.
 
 {markdown_table(table)}

@@ -29,10 +29,12 @@ import numpy as np
 
 from models.motion import curve_shape
 from models.spec import (
+    COLLECTION_OBJECTIVES,
     FOURIER_MAX_RATIO_TERM,
     AgentSpec,
     ArrivalSpec,
     BaseSpec,
+    EllipseSequenceSpec,
     EllipseSpec,
     FourierSpec,
     MissionSpec,
@@ -50,13 +52,13 @@ __all__ = [
     "validate", "MISSION_KINDS", "ARRIVAL_KINDS", "MOTION_KINDS",
     # the records, re-exported so a Python mission needs one import
     "MissionSpec", "BaseSpec", "TargetSpec", "AgentSpec", "ArrivalSpec",
-    "WaypointsSpec", "EllipseSpec", "FourierSpec",
+    "WaypointsSpec", "EllipseSpec", "FourierSpec", "EllipseSequenceSpec",
 ]
 
 MISSION_KINDS = ("harvesting", "collection", "mrcp")
 
-_MISSION_KEYS = ("name", "kind", "horizon", "space", "q", "seed", "base", "targets", "agents",
-                 "extra")
+_MISSION_KEYS = ("name", "kind", "horizon", "space", "q", "objective", "seed", "base", "targets",
+                 "agents", "extra")
 _BASE_KEYS = ("position", "range")
 _TARGET_KEYS = ("position", "range", "collect_rate", "initial", "weight", "arrival")
 _AGENT_KEYS = ("start", "speed", "deliver_rate", "motion")
@@ -68,8 +70,11 @@ _ARRIVAL_KEYS = {
 _MOTION_KEYS = {
     "waypoints": ("kind", "points", "loop"),
     "ellipse": ("kind", "center", "axes", "orientation"),
+    "ellipses": ("kind", "ellipses", "multiplier"),
     "fourier": ("kind", "frequency", "a", "b", "phase_x", "phase_y"),
 }
+_ELLIPSE_KEYS = ("center", "axes", "orientation")
+"""Keys of one ellipse of an ``ellipses`` motion."""
 ARRIVAL_KINDS = tuple(_ARRIVAL_KEYS)
 MOTION_KINDS = tuple(_MOTION_KEYS)
 
@@ -333,10 +338,13 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
             points=tuple(_inside(p, f"{where}.points[{k}]", space) for k, p in enumerate(points)),
             loop=loop)
     if kind == "ellipse":
-        return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"),
-                           axes=_positive_pair(_required(table, "axes", where), f"{where}.axes"),
-                           orientation=_number(table.get("orientation", 0.0),
-                                               f"{where}.orientation"))
+        return _ellipse(table, where)
+    if kind == "ellipses":
+        items = _tables(_required(table, "ellipses", where), f"{where}.ellipses")
+        ellipses = tuple(_ellipse(_fields(item, f"{where}.ellipses[{k}]", _ELLIPSE_KEYS),
+                                  f"{where}.ellipses[{k}]") for k, item in enumerate(items))
+        return EllipseSequenceSpec(ellipses, _nonnegative(table.get("multiplier", 1.0),
+                                                          f"{where}.multiplier"))
     frequency = _positive_pair(_required(table, "frequency", where), f"{where}.frequency")
     _check_closes(frequency, f"{where}.frequency")
     series = {key: _numbers(_required(table, key, where), f"{where}.{key}")
@@ -351,6 +359,13 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
     return FourierSpec(frequency=frequency, **series)
 
 
+def _ellipse(table: Mapping[str, Any], where: str) -> EllipseSpec:
+    """An ellipse (4.70) from its table: center, axes (positive), orientation (default 0)."""
+    return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"),
+                       axes=_positive_pair(_required(table, "axes", where), f"{where}.axes"),
+                       orientation=_number(table.get("orientation", 0.0), f"{where}.orientation"))
+
+
 def _check_closes(frequency: Point, where: str) -> None:
     """f_x / f_y must be p / q with small integers, else (4.74) is not a closed curve."""
     ratio = frequency[0] / frequency[1]
@@ -361,10 +376,15 @@ def _check_closes(frequency: Point, where: str) -> None:
                                   f"p, q <= {FOURIER_MAX_RATIO_TERM}, so the curve does not close")
 
 
-def _check_curve_inside(motion: EllipseSpec | FourierSpec, anchor: Point, where: str,
-                        space: _Space) -> None:
+def _check_curve_inside(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec, anchor: Point,
+                        where: str, space: _Space) -> None:
     """A closed curve must stay in the space: the ellipse by its exact extents, the Fourier
-    curve at _FOURIER_SAMPLES points of one period."""
+    curve at _FOURIER_SAMPLES points of one period; an ellipse sequence ellipse by ellipse (its
+    legs join points of the space to the base, so the convex space holds them)."""
+    if isinstance(motion, EllipseSequenceSpec):
+        for k, ellipse in enumerate(motion.ellipses):
+            _check_curve_inside(ellipse, anchor, f"{where}.ellipses[{k}]", space)
+        return
     tolerance = _CURVE_TOLERANCE * space.scale
     if isinstance(motion, EllipseSpec):
         (A, B), (a, b), phi = motion.center, motion.axes, motion.orientation
@@ -401,13 +421,14 @@ def _agent(value: object, where: str, kind: str, space: _Space,
         # A start away from points[0] is allowed: the agent first flies start -> points[0].
         return AgentSpec(start if start is not None else motion.points[0], speed, motion,
                          deliver_rate)
-    if isinstance(motion, FourierSpec):
-        # (4.75) anchors the curve's rho = 0 point: at the base, or at the start (collection).
+    if isinstance(motion, (FourierSpec, EllipseSequenceSpec)):
+        # (4.75) anchors the curve's rho = 0 point, and an ellipse sequence starts and switches
+        # (Section 4.3): at the base, or at the start (collection).
         anchor = base.position if kind == "harvesting" and base is not None else start
         if anchor is None:
-            raise MissionError(f"{where}.start", "is required for a fourier motion in a "
+            raise MissionError(f"{where}.start", f"is required for a {motion.kind} motion in a "
                                                  "collection mission: it anchors the curve (4.75)")
-        origin, origin_name = anchor, "the base, where (4.75) anchors the curve"
+        origin, origin_name = anchor, f"the base, where the {motion.kind} motion is anchored"
     else:
         x0, y0 = curve_shape(motion, (0.0, 0.0)).point(0.0)
         origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
@@ -440,6 +461,7 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     q = _number(table.get("q", 0.5), "q")
     if not 0.0 <= q <= 1.0:
         raise MissionError("q", f"must be in [0, 1], got {q!r}")
+    objective = _objective(table, kind)
     seed = _seed(table["seed"]) if "seed" in table else None
     agent_tables = _tables(_required(table, "agents", ""), "agents")
     n_agents = len(agent_tables)
@@ -455,8 +477,19 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     extra = dict(_table(table.get("extra", {}), "extra"))
     return MissionSpec(kind=kind, horizon=horizon,
                        space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
-                       targets=targets, agents=agents, base=base, q=q, name=name, seed=seed,
-                       extra=extra)
+                       targets=targets, agents=agents, base=base, q=q, objective=objective,
+                       name=name, seed=seed, extra=extra)
+
+
+def _objective(table: Mapping[str, Any], kind: str) -> str:
+    """The collection objective, P3.1 (3.25) or P3.2 (3.59); a harvesting mission always
+    optimizes P4.2, so the key is an error there."""
+    if "objective" not in table:
+        return MissionSpec.objective
+    if kind != "collection":
+        raise MissionError("objective", f"applies only to collection missions, not {kind!r} "
+                                        "(which always score P4.2)")
+    return _choice(table["objective"], "objective", COLLECTION_OBJECTIVES, "objective")
 
 
 def load_mission(path: str | os.PathLike[str]) -> MissionSpec | MrcpMissionSpec:
@@ -533,18 +566,27 @@ def _arrival_to_dict(arrival: object, where: str) -> dict[str, Any]:
     return out
 
 
+def _ellipse_to_dict(ellipse: object, where: str) -> dict[str, Any]:
+    ellipse = _record(ellipse, EllipseSpec, where)
+    return {"center": _plain(ellipse.center), "axes": _plain(ellipse.axes),
+            "orientation": ellipse.orientation}
+
+
 def _motion_to_dict(motion: object, where: str) -> dict[str, Any]:
     if isinstance(motion, WaypointsSpec):
         return {"kind": motion.kind, "points": _plain(motion.points), "loop": motion.loop}
     if isinstance(motion, EllipseSpec):
-        return {"kind": motion.kind, "center": _plain(motion.center), "axes": _plain(motion.axes),
-                "orientation": motion.orientation}
+        return {"kind": motion.kind, **_ellipse_to_dict(motion, where)}
     if isinstance(motion, FourierSpec):
         return {"kind": motion.kind, "frequency": _plain(motion.frequency), "a": _plain(motion.a),
                 "b": _plain(motion.b), "phase_x": _plain(motion.phase_x),
                 "phase_y": _plain(motion.phase_y)}
-    raise MissionError(where, f"must be a WaypointsSpec, EllipseSpec or FourierSpec, "
-                              f"got {type(motion).__name__}")
+    if isinstance(motion, EllipseSequenceSpec):
+        return {"kind": motion.kind,
+                "ellipses": _records(motion.ellipses, _ellipse_to_dict, f"{where}.ellipses"),
+                "multiplier": motion.multiplier}
+    raise MissionError(where, f"must be a WaypointsSpec, EllipseSpec, FourierSpec or "
+                              f"EllipseSequenceSpec, got {type(motion).__name__}")
 
 
 def _target_to_dict(target: object, where: str) -> dict[str, Any]:
@@ -574,6 +616,8 @@ def mission_to_dict(spec: MissionSpec | MrcpMissionSpec) -> dict[str, Any]:
     if spec.name != "":
         out["name"] = spec.name
     out.update(kind=spec.kind, horizon=spec.horizon, space=_plain(spec.space), q=spec.q)
+    if spec.kind == "collection" or spec.objective != MissionSpec.objective:
+        out["objective"] = spec.objective  # elsewhere written only to be named as an error
     if spec.seed is not None:
         out["seed"] = spec.seed
     if spec.base is not None:

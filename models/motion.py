@@ -23,7 +23,8 @@ import numpy as np
 
 from des import quadrature
 from des.roots import trig_coefficients, trig_roots
-from models.spec import FOURIER_MAX_RATIO_TERM, AgentSpec, EllipseSpec, FourierSpec, MissionSpec, Point, WaypointsSpec
+from models.spec import (FOURIER_MAX_RATIO_TERM, AgentSpec, EllipseSequenceSpec, EllipseSpec, FourierSpec, MissionSpec,
+                         Point, WaypointsSpec)
 
 Interval = tuple[float, float]
 
@@ -43,6 +44,41 @@ def _merge(starts: np.ndarray, ends: np.ndarray, eps: float) -> list[Interval]:
         else:
             out.append([s, e])
     return [(s, e) for s, e in out]
+
+
+def _leg_intervals(T0: np.ndarray, T1: np.ndarray, P0: np.ndarray, U: np.ndarray, w: np.ndarray,
+                   r: float, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per straight leg k (position P0_k + U_k (t - T0_k) on [T0_k, T1_k]) the time interval
+    within [t0, t1] inside the disk (w, r): a quadratic per leg, so a chord of any length is
+    found. Returns (starts, ends); empty legs have start > end."""
+    sel = (T1 > t0) & (T0 < t1)
+    T0, T1, P0, U = T0[sel], T1[sel], P0[sel], U[sel]
+    d = P0 - w
+    A = np.einsum("ij,ij->i", U, U)
+    B = np.einsum("ij,ij->i", d, U)
+    C = np.einsum("ij,ij->i", d, d) - r * r
+    moving = A > 0.0
+    disc = B * B - A * C
+    sq = np.sqrt(np.where(moving & (disc > 0.0), disc, 0.0))
+    Asafe = np.where(moving, A, 1.0)
+    lo = np.where(moving, T0 + (-B - sq) / Asafe, np.where(C < 0.0, T0, np.inf))
+    hi = np.where(moving, T0 + (-B + sq) / Asafe, np.where(C < 0.0, T1, -np.inf))
+    lo = np.where(moving & (disc <= 0.0), np.inf, lo)
+    return np.maximum(np.maximum(lo, T0), t0), np.minimum(np.minimum(hi, T1), t1)
+
+
+def _sampled_distance_integral(motion: Motion, w: np.ndarray, a: float, ts: np.ndarray, step: float,
+                               cuts: np.ndarray) -> np.ndarray:
+    """The integrals of |s(u) - w| from a to each of ``ts`` by Gauss-Legendre on the gaps of
+    ``ts``, a grid of ``step`` and the ``cuts`` where the velocity jumps (smooth on each gap)."""
+    ts = np.asarray(ts, dtype=float)
+    if ts.size == 0:
+        return ts
+    top = float(ts.max())
+    grid = np.arange(a + step, top, step) if top > a + step else np.empty(0)
+    pts = np.concatenate((ts, grid, cuts))
+    vals = quadrature.cumulative(lambda t: np.linalg.norm(motion.position(t) - w, axis=-1), a, pts)
+    return vals[: ts.size]
 
 
 class Motion(ABC):
@@ -71,6 +107,19 @@ class Motion(ABC):
         return np.empty(0)
 
     max_acceleration: float = 0.0
+
+    parameters: tuple[str, ...] = ()
+    """Names of the entries of Theta_j this motion depends on (none for waypoints), in the
+    order of ``dposition`` and ``penalty_gradient``."""
+
+    def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
+        """ds(t)/dTheta_j, shape (n, 2, len(parameters)); only motions with parameters have it."""
+        raise NotImplementedError(f"{type(self).__name__} has no parameters")
+
+    def penalty_gradient(self) -> np.ndarray:
+        """d/dTheta_j of the motion's term in J outside the integral (the base penalty of an
+        ellipse sequence, (4.76)); zero for the other motions."""
+        return np.zeros(len(self.parameters))
 
     def integral_p(self, w: np.ndarray, r: float, a: float, ts: np.ndarray) -> np.ndarray:
         """The integrals of 1 - |s(u) - w| / r from a to each t: p of (4.3)-(4.4) while inside."""
@@ -135,21 +184,7 @@ class WaypointMotion(Motion):
         return self.T0[(self.T0 > t0) & (self.T0 < t1)]
 
     def intervals(self, w, r, t0, t1):
-        sel = (self.T1 > t0) & (self.T0 < t1)
-        T0, T1, P0, U = self.T0[sel], self.T1[sel], self.P0[sel], self.U[sel]
-        d = P0 - w
-        A = np.einsum("ij,ij->i", U, U)
-        B = np.einsum("ij,ij->i", d, U)
-        C = np.einsum("ij,ij->i", d, d) - r * r
-        moving = A > 0.0
-        disc = B * B - A * C
-        sq = np.sqrt(np.where(moving & (disc > 0.0), disc, 0.0))
-        Asafe = np.where(moving, A, 1.0)
-        lo = np.where(moving, T0 + (-B - sq) / Asafe, np.where(C < 0.0, T0, np.inf))
-        hi = np.where(moving, T0 + (-B + sq) / Asafe, np.where(C < 0.0, T1, -np.inf))
-        lo = np.where(moving & (disc <= 0.0), np.inf, lo)
-        lo = np.maximum(np.maximum(lo, T0), t0)
-        hi = np.minimum(np.minimum(hi, T1), t1)
+        lo, hi = _leg_intervals(self.T0, self.T1, self.P0, self.U, w, r, t0, t1)
         return _merge(lo, hi, 1e-12 * max(1.0, abs(t1) if np.isfinite(t1) else 1.0))
 
     def _disk_terms(self, w: np.ndarray) -> dict[str, np.ndarray]:
@@ -238,6 +273,7 @@ class Ellipse(CurveShape):
     def __init__(self, center, axes, orientation) -> None:
         self.center = np.asarray(center, float)
         self.a, self.b = float(axes[0]), float(axes[1])
+        self.phi = float(orientation)
         c, s = np.cos(orientation), np.sin(orientation)
         self.R = np.array([[c, -s], [s, c]])
 
@@ -277,6 +313,49 @@ class Ellipse(CurveShape):
         rho = np.asarray(rho, float)
         local = np.stack((-self.a * np.sin(rho), self.b * np.cos(rho)), axis=-1)
         return self._local_gradient(-np.sin(rho), np.cos(rho), local)
+
+    def entry_anomaly(self, w: np.ndarray) -> tuple[float, np.ndarray]:
+        """The eccentric anomaly rho_w in [0, 2 pi) of the ellipse point facing w, and
+        d rho_w / dTheta.
+
+        w in the ellipse's frame is (u1, u2) = R^T (w - center); scaled to the unit circle,
+        (c, s) = (u1 / a, u2 / b) and rho_w = atan2(s, c). x(rho_w) = w exactly when w is on
+        the ellipse (C = 0 in (4.73)), and near it otherwise; rho_w is smooth in Theta, unlike
+        the nearest point. At the centre (undefined) it is 0 with zero gradient.
+        """
+        dx, dy = np.asarray(w, float) - self.center
+        cp, sp = self.R[0, 0], self.R[1, 0]
+        u1, u2 = dx * cp + dy * sp, -dx * sp + dy * cp
+        c, s = u1 / self.a, u2 / self.b
+        n = c * c + s * s
+        if n == 0.0:
+            return 0.0, np.zeros(5)
+        dc = np.array([-cp / self.a, -sp / self.a, -u1 / self.a**2, 0.0, u2 / self.a])
+        ds = np.array([sp / self.b, -cp / self.b, 0.0, -u2 / self.b**2, -u1 / self.b])
+        return float(np.mod(np.arctan2(s, c), 2.0 * np.pi)), (c * ds - s * dc) / n
+
+    def base_constraint(self, w: np.ndarray) -> tuple[float, np.ndarray]:
+        """C_j(Theta_j) of (4.73) for the base w, and its gradient (A.34)-(A.41).
+
+        C = g^2 with g = 1 - f1 cos^2 phi - f2 sin^2 phi - f3 sin 2 phi = 1 - (u1/a)^2 - (u2/b)^2
+        (w in the ellipse's frame), zero iff w lies on the ellipse (4.72). The thesis's (A.34)
+        prints the factor 2 C_j; the chain rule gives 2 g (= 2 sqrt(C_j) with sign), used here.
+        """
+        dx, dy = np.asarray(w, float) - self.center
+        a, b, phi = self.a, self.b, self.phi
+        f1 = (dx / a) ** 2 + (dy / b) ** 2
+        f2 = (dx / b) ** 2 + (dy / a) ** 2
+        f3 = (b * b - a * a) * dx * dy / (a * a * b * b)
+        cos2, sin2 = np.cos(phi) ** 2, np.sin(phi) ** 2
+        g = 1.0 - f1 * cos2 - f2 * sin2 - f3 * np.sin(2 * phi)
+        # (A.35)-(A.41): columns d/dA, d/dB, d/da, d/db (f_k do not depend on phi)
+        df1 = np.array([-2 * dx / a**2, -2 * dy / b**2, -2 * dx**2 / a**3, -2 * dy**2 / b**3])
+        df2 = np.array([-2 * dx / b**2, -2 * dy / a**2, -2 * dy**2 / a**3, -2 * dx**2 / b**3])
+        k = (b * b - a * a) / (a * a * b * b)
+        df3 = np.array([-k * dy, -k * dx, -2 * dx * dy / a**3, 2 * dx * dy / b**3])
+        dg = np.append(-cos2 * df1 - sin2 * df2 - np.sin(2 * phi) * df3,
+                       (f1 - f2) * np.sin(2 * phi) - 2 * f3 * np.cos(2 * phi))
+        return float(g * g), 2.0 * g * dg
 
 
 class FourierCurve(CurveShape):
@@ -350,14 +429,18 @@ class CurveMotion(Motion):
     """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
 
     Time along the curve is arc length over speed; a table of arc length at cell edges plus
-    Gauss-Legendre inside a cell gives rho(t) by Newton's method to machine precision.
+    Gauss-Legendre inside a cell gives rho(t) by Newton's method to machine precision. Cells are
+    short (1/256 of a lap per harmonic), so a 6-point rule inside one is exact to rounding and
+    linear interpolation in the table starts Newton within ~1e-5 of the root.
     """
 
-    CELLS_PER_DEGREE = 64
+    CELLS_PER_DEGREE = 256
+    ARC_ORDER = 6
 
     def __init__(self, shape: CurveShape, speed: float) -> None:
         self.shape = shape
         self.speed = float(speed)
+        self._rho_memo: tuple[bytes, np.ndarray] | None = None
         cells = self.CELLS_PER_DEGREE * max(1, shape.degree)
         self._edges = np.linspace(0.0, shape.period, cells + 1)
         pieces = self._arc(self._edges[:-1], self._edges[1:])
@@ -369,7 +452,7 @@ class CurveMotion(Motion):
 
     def _arc_gradient(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """dS/dTheta of the arc length between lo and hi: int x_rho . d(x_rho)/dTheta / |x_rho|."""
-        x, w = quadrature._reference(quadrature.ORDER)
+        x, w = quadrature._reference(self.ARC_ORDER)
         half = 0.5 * (hi - lo)
         nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
         t = self.shape.tangent(nodes)
@@ -382,6 +465,15 @@ class CurveMotion(Motion):
         """dS/dTheta at the cell edges of the arc-length table, shape (cells + 1, P)."""
         pieces = self._arc_gradient(self._edges[:-1], self._edges[1:])
         return np.vstack((np.zeros(pieces.shape[1]), np.cumsum(pieces, axis=0)))
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        return self.shape.parameters
+
+    def arc_gradient_to(self, rho: np.ndarray) -> np.ndarray:
+        """dS/dTheta of the arc length S from 0 to rho in [0, period], shape rho.shape + (P,)."""
+        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
+        return self._dS[k] + self._arc_gradient(self._edges[k], rho)
 
     def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
         """ds_j(t)/dTheta_j, shape (n, 2, P).
@@ -397,15 +489,14 @@ class CurveMotion(Motion):
         if not exact:
             return grad
         lap = np.floor(self.speed * t / self.length)
-        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
-        dS = self._dS[k] + self._arc_gradient(self._edges[k], rho) + lap[:, None] * self._dS[-1]
+        dS = self.arc_gradient_to(rho) + lap[:, None] * self._dS[-1]
         tangent = self.shape.tangent(rho)
         drho = -dS / np.linalg.norm(tangent, axis=-1)[:, None]
         return grad + tangent[:, :, None] * drho[:, None, :]
 
     def _arc(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Arc length between rho = lo and rho = hi (same cell), Gauss-Legendre."""
-        x, w = quadrature._reference(quadrature.ORDER)
+        x, w = quadrature._reference(self.ARC_ORDER)
         half = 0.5 * (hi - lo)
         nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
         speed = np.linalg.norm(self.shape.tangent(nodes), axis=-1)
@@ -417,14 +508,24 @@ class CurveMotion(Motion):
         return self._S[k] + self._arc(self._edges[k], rho)
 
     def rho(self, t: np.ndarray) -> np.ndarray:
-        """rho(t) within the current lap, in [0, period)."""
-        s = np.mod(self.speed * np.asarray(t, float), self.length)
+        """rho(t) within the current lap, in [0, period) (read-only; the last call is memoized,
+        as a position and its gradient are usually asked at the same times)."""
+        t = np.asarray(t, float)
+        key = t.tobytes() + bytes(str(t.shape), "ascii")
+        if self._rho_memo is not None and self._rho_memo[0] == key:
+            return self._rho_memo[1]
+        s = np.mod(self.speed * t, self.length)
         k = np.clip(np.searchsorted(self._S, s, side="right") - 1, 0, self._edges.size - 2)
         e0, e1 = self._edges[k], self._edges[k + 1]
         rho = e0 + (s - self._S[k]) / (self._S[k + 1] - self._S[k]) * (e1 - e0)
-        for _ in range(4):
+        tol = 4.0 * np.finfo(float).eps * self.length
+        for _ in range(4):  # quadratic convergence: two or three steps from the interpolant
             err = self._S[k] + self._arc(e0, rho) - s
+            if np.all(np.abs(err) <= tol):
+                break
             rho = np.clip(rho - err / np.linalg.norm(self.shape.tangent(rho), axis=-1), e0, e1)
+        rho.setflags(write=False)
+        self._rho_memo = (key, rho)
         return rho
 
     def position(self, t):
@@ -471,15 +572,193 @@ class CurveMotion(Motion):
         return _merge(np.maximum(s, t0), np.minimum(e, t1), 1e-12 * max(1.0, self.lap_time))
 
     def distance_integral(self, w, a, ts):
+        return _sampled_distance_integral(self, w, a, ts, 0.02 * self.lap_time, np.empty(0))
+
+OUT, LAP, BACK = 0, 1, 2
+"""Pieces of an ellipse sequence: the leg base -> entry point, the lap, the leg back."""
+
+
+class EllipseSequenceMotion(Motion):
+    """E_j ellipses flown in sequence (Section 4.3, Theta_j = [Theta_j^1, ..., Theta_j^E]), each
+    once around at constant speed (4.71), switching at the base; the sequence repeats until T.
+
+    The penalty (4.72)-(4.73) makes an ellipse pass through the base only approximately, so
+    ellipse kappa is entered at its point p_kappa facing the base (:meth:`Ellipse.entry_anomaly`,
+    exactly the base when C = 0): the agent flies base -> p_kappa (a straight leg), one lap of
+    ellipse kappa from p_kappa back to p_kappa, then p_kappa -> base, and on to ellipse
+    kappa + 1. The switch time T_j^kappa (4.76) is the return to the base. Legs vanish when the
+    ellipse passes through the base. ``multiplier`` is M_C of (4.76).
+    """
+
+    def __init__(self, ellipses: list[Ellipse], anchor: np.ndarray, speed: float, multiplier: float) -> None:
+        self.speed = float(speed)
+        self.anchor = np.asarray(anchor, float)
+        self.multiplier = float(multiplier)
+        self.curves = [CurveMotion(e, speed) for e in ellipses]
+        E = len(ellipses)
+        self.parameters = tuple(f"ellipses[{k}].{name}" for k in range(E) for name in Ellipse.parameters)
+        P = 5 * E
+        self.entry, self.unit, self.leg = np.zeros((E, 2)), np.zeros((E, 2)), np.zeros(E)
+        self.sigma = np.zeros(E)  # time from rho = 0 to the entry point along curve kappa
+        self._dentry = np.zeros((E, 2, P))  # d p_kappa / dTheta
+        self._dsigma = np.zeros((E, P))
+        dur, ddur, kinds = [], [], []
+        for k, (e, curve) in enumerate(zip(ellipses, self.curves)):
+            cols = slice(5 * k, 5 * k + 5)
+            rho, drho = e.entry_anomaly(self.anchor)
+            tangent = e.tangent(rho)
+            self.entry[k] = e.point(rho)
+            self._dentry[k, :, cols] = e.point_gradient(rho) + np.outer(tangent, drho)
+            rel = self.entry[k] - self.anchor
+            self.leg[k] = float(np.linalg.norm(rel))
+            if self.leg[k] > 0.0:  # a leg of length 0 has derivative 0 (the kink's midpoint)
+                self.unit[k] = rel / self.leg[k]
+            dleg = self.unit[k] @ self._dentry[k]
+            self.sigma[k] = float(curve._arc_to(np.array(rho))) / self.speed
+            self._dsigma[k, cols] = (curve.arc_gradient_to(np.array(rho)) + np.linalg.norm(tangent) * drho) / self.speed
+            dlap = np.zeros(P)
+            dlap[cols] = curve._dS[-1] / self.speed
+            dur += [self.leg[k] / self.speed, curve.lap_time, self.leg[k] / self.speed]
+            ddur += [dleg / self.speed, dlap, dleg / self.speed]
+            kinds += [(OUT, k), (LAP, k), (BACK, k)]
+        self.kinds = kinds
+        self.duration = np.array(dur)
+        self.start = np.concatenate(([0.0], np.cumsum(self.duration)[:-1]))
+        self._dstart = np.vstack((np.zeros(P), np.cumsum(ddur, axis=0)[:-1]))
+        self.cycle = float(self.duration.sum())
+        self._dcycle = np.sum(ddur, axis=0)
+        self._cache: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def penalty_gradient(self) -> np.ndarray:
+        """d/dTheta_j of M_C sum_kappa C(Theta_j^kappa) (:func:`base_penalty`), (A.34)-(A.41)."""
+        return self.multiplier * np.concatenate([c.shape.base_constraint(self.anchor)[1] for c in self.curves])
+
+    def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(cycle count n, piece k, time into the piece) of each t."""
+        n = np.floor(t / self.cycle)
+        local = t - n * self.cycle
+        k = np.clip(np.searchsorted(self.start, local, side="right") - 1, 0, self.start.size - 1)
+        return n, k, local - self.start[k]
+
+    def _pieces(self, t):
+        t = np.asarray(t, dtype=float)
+        n, k, tau = self._locate(t)
+        for piece, (kind, e) in enumerate(self.kinds):
+            mask = k == piece
+            if np.any(mask):
+                yield mask, kind, e, n[mask], tau[mask]
+
+    def position(self, t):
+        t = np.asarray(t, dtype=float)
+        out = np.empty(t.shape + (2,))
+        for mask, kind, e, _, tau in self._pieces(t):
+            if kind == LAP:
+                out[mask] = self.curves[e].position(self.sigma[e] + tau)
+            elif kind == OUT:
+                out[mask] = self.anchor + self.unit[e] * (self.speed * tau)[:, None]
+            else:
+                out[mask] = self.entry[e] - self.unit[e] * (self.speed * tau)[:, None]
+        return out
+
+    def velocity(self, t):
+        t = np.asarray(t, dtype=float)
+        out = np.empty(t.shape + (2,))
+        for mask, kind, e, _, tau in self._pieces(t):
+            if kind == LAP:
+                out[mask] = self.curves[e].velocity(self.sigma[e] + tau)
+            else:
+                out[mask] = (1.0 if kind == OUT else -1.0) * self.speed * self.unit[e]
+        return out
+
+    def _cycles(self, t0: float, t1: float) -> np.ndarray:
+        first = np.floor(t0 / self.cycle)
+        last = np.floor(t1 / self.cycle) if np.isfinite(t1) else first + 1
+        return np.arange(first, last + 1) * self.cycle
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """Where the agent switches piece (the entry points and the base), in (t0, t1)."""
+        moving = self.start[self.duration > 0.0]
+        times = (self._cycles(t0, t1)[:, None] + moving).ravel()
+        return times[(times > t0) & (times < t1)]
+
+    @cached_property
+    def max_acceleration(self) -> float:
+        return max(c.max_acceleration for c in self.curves)
+
+    def _cycle_intervals(self, w: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Intervals of one cycle [0, cycle] inside the disk (w, r): legs by their quadratic,
+        laps by the curve's exact crossings. Cached (a mission has few disks)."""
+        key = (float(w[0]), float(w[1]), float(r))
+        if key not in self._cache:
+            legs = [p for p, (kind, _) in enumerate(self.kinds) if kind != LAP]
+            e = [self.kinds[p][1] for p in legs]
+            sign = np.array([1.0 if self.kinds[p][0] == OUT else -1.0 for p in legs])
+            T0 = self.start[legs]
+            P0 = np.where((sign > 0)[:, None], self.anchor, self.entry[e])
+            lo, hi = _leg_intervals(T0, T0 + self.duration[legs], P0, sign[:, None] * self.unit[e] * self.speed,
+                                    np.asarray(w, float), r, 0.0, self.cycle)
+            starts, ends = [lo], [hi]
+            for p, (kind, k) in enumerate(self.kinds):
+                if kind == LAP:
+                    shift = self.start[p] - self.sigma[k]
+                    arcs = self.curves[k].intervals(w, r, self.sigma[k], self.sigma[k] + self.duration[p])
+                    starts.append(np.array([a for a, _ in arcs]) + shift)
+                    ends.append(np.array([b for _, b in arcs]) + shift)
+            self._cache[key] = (np.concatenate(starts), np.concatenate(ends))
+        return self._cache[key]
+
+    def intervals(self, w, r, t0, t1):
+        lo, hi = self._cycle_intervals(w, r)
+        shifts = self._cycles(t0, t1)[:, None]
+        s, e = (shifts + lo).ravel(), (shifts + hi).ravel()
+        return _merge(np.maximum(s, t0), np.minimum(e, t1), 1e-12 * max(1.0, self.cycle))
+
+    def distance_integral(self, w, a, ts):
         ts = np.asarray(ts, dtype=float)
-        if ts.size == 0:
-            return ts
-        top = float(ts.max())
-        step = 0.02 * self.lap_time
-        grid = np.arange(a + step, top, step) if top > a + step else np.empty(0)
-        pts = np.concatenate((ts, grid))
-        vals = quadrature.cumulative(lambda t: np.linalg.norm(self.position(t) - w, axis=-1), a, pts)
-        return vals[: ts.size]
+        cuts = self.breakpoints(a, float(ts.max())) if ts.size else np.empty(0)
+        step = 0.02 * min(c.lap_time for c in self.curves)
+        return _sampled_distance_integral(self, w, a, ts, step, cuts)
+
+    def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
+        """ds_j(t)/dTheta_j, shape (n, 2, 5 E).
+
+        A piece started at t_k = n * cycle + start_k, a sum of leg lengths and lap lengths over
+        the speed, so dt_k/dTheta = n dcycle + dstart_k (the switch-time derivatives). On a lap,
+        s = x_kappa at curve time t' = sigma_kappa + t - t_k, so ds = (ds/dTheta at fixed t',
+        :meth:`CurveMotion.dposition`) + v(t') (dsigma_kappa - dt_k); on a leg from P to Q,
+        s = P + u v (t - t_k), u = (Q - P) / |Q - P|. ``exact=False`` holds the phase fixed, as
+        the thesis's (A.31): (A.31) on laps, a fixed fraction of each leg, switch times fixed.
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        P = len(self.parameters)
+        out = np.zeros((t.size, 2, P))
+        for mask, kind, e, n, tau in self._pieces(t):
+            cols = slice(5 * e, 5 * e + 5)
+            piece = 3 * e + kind
+            dstart = n[:, None] * self._dcycle + self._dstart[piece]  # (m, P)
+            if kind == LAP:
+                tc = self.sigma[e] + tau
+                part = np.zeros((tau.size, 2, P))
+                part[:, :, cols] = self.curves[e].dposition(tc, exact=exact)
+                if exact:
+                    part += self.curves[e].velocity(tc)[:, :, None] * (self._dsigma[e] - dstart)[:, None, :]
+                out[mask] = part
+                continue
+            dp = self._dentry[e]  # (2, P)
+            if not exact:
+                frac = np.clip(self.speed * tau / self.leg[e], 0.0, 1.0) if self.leg[e] > 0 else np.zeros_like(tau)
+                along = frac if kind == OUT else 1.0 - frac
+                out[mask] = along[:, None, None] * dp
+                continue
+            u = self.unit[e]
+            du = (np.eye(2) - np.outer(u, u)) @ dp / self.leg[e] if self.leg[e] > 0 else np.zeros((2, P))
+            sign = 1.0 if kind == OUT else -1.0
+            moved = self.speed * tau
+            part = sign * (moved[:, None, None] * du - self.speed * u[None, :, None] * dstart[:, None, :])
+            if kind == BACK:
+                part = part + dp
+            out[mask] = part
+        return out
 
 
 def curve_shape(spec: EllipseSpec | FourierSpec, anchor: Point) -> CurveShape:
@@ -492,8 +771,23 @@ def curve_shape(spec: EllipseSpec | FourierSpec, anchor: Point) -> CurveShape:
 
 def build_motion(agent: AgentSpec, mission: MissionSpec) -> Motion:
     """The motion of an agent as its spec describes it (a validated spec: the start is the
-    curve's rho = 0 point, which for a Fourier curve is its anchor)."""
+    curve's rho = 0 point, which for a Fourier curve or an ellipse sequence is its anchor)."""
     m = agent.motion
     if isinstance(m, WaypointsSpec):
         return WaypointMotion(np.asarray(agent.start), np.asarray(m.points), m.loop, agent.speed, mission.horizon)
+    if isinstance(m, EllipseSequenceSpec):
+        ellipses = [Ellipse(e.center, e.axes, e.orientation) for e in m.ellipses]
+        return EllipseSequenceMotion(ellipses, np.asarray(agent.start, float), agent.speed, m.multiplier)
     return CurveMotion(curve_shape(m, agent.start), agent.speed)
+
+
+def base_penalty(spec: MissionSpec) -> float:
+    """M_C sum_j sum_kappa C(Theta_j^kappa), the penalty term of J_e (4.76), over the agents
+    that fly an ellipse sequence (anchored at their start, the base)."""
+    total = 0.0
+    for agent in spec.agents:
+        if isinstance(agent.motion, EllipseSequenceSpec):
+            total += agent.motion.multiplier * sum(
+                Ellipse(e.center, e.axes, e.orientation).base_constraint(np.asarray(agent.start, float))[0]
+                for e in agent.motion.ellipses)
+    return total

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.hull import InverseDistanceMoments, mission_moments
+from models.motion import base_penalty
 from models.spec import MissionSpec
 
 
@@ -42,12 +43,25 @@ def normalizers(spec: MissionSpec) -> Normalizers:
     return Normalizers(M_X=data, M_I=M_I, M_R=M_R)
 
 
+def weights(spec: MissionSpec) -> tuple[np.ndarray, float]:
+    """The coefficients of (J1, J2, J3, J4) and of Jf in J: the one place both the score and
+    the IPA gradient (:mod:`policies.ipa`) take them from.
+
+    Harvesting, P4.2 (4.22): J = q J1 - (1 - q) J2 + J3 + J4 + Jf. Collection: P3.2 (3.59),
+    J = J1 + J4 (the potential term (3.48), normalized as J4); P3.1 (3.25), J = J1.
+    """
+    if spec.delivers:
+        return np.array([spec.q, -(1.0 - spec.q), 1.0, 1.0]), 1.0
+    return np.array([1.0, 0.0, 0.0, 1.0 if spec.objective == "P3.2" else 0.0]), 0.0
+
+
 class Objective:
     """Integrands of J1..J4 at given states and agent positions, and the final score."""
 
     def __init__(self, spec: MissionSpec) -> None:
         self.spec = spec
         self.norm = normalizers(spec)
+        self.weights, self.final_weight = weights(spec)
         self.alpha = np.array([t.weight for t in spec.targets])
         self.w = np.array([t.position for t in spec.targets], dtype=float)
         self.r = np.array([[t.range_for(j) for j in range(spec.N)] for t in spec.targets], dtype=float)
@@ -95,20 +109,16 @@ class Objective:
     def score(self, integrals: np.ndarray, Z_final: np.ndarray) -> dict[str, float]:
         """J and its components from the time integrals of (J1..J4) and Z(T).
 
-        Components are reported as time averages (1/T) int J_k dt; harvesting:
-        J = q J1 - (1 - q) J2 + J3 + J4 + Jf (P4.2, (4.22)) with Jf of (4.21);
-        collection: J = J1 + J4 (P3.2, (3.59), the potential term normalized as J4).
+        Components are reported as time averages (1/T) int J_k dt, with Jf of (4.21) (0 for
+        collection), and combined by :func:`weights`. Under P3.1 J4 is still reported, as a
+        diagnostic, but has weight 0.
         """
         T = self.spec.horizon
         j1, j2, j3, j4 = (float(v) / T for v in integrals)
-        if self.spec.delivers:
-            jf = float(self.alpha @ Z_final.sum(axis=1)) / (T * self.norm.M_X)
-            q = self.spec.q
-            J = q * j1 - (1.0 - q) * j2 + j3 + j4 + jf
-        else:
-            jf = 0.0
-            J = j1 + j4
-        return {"J": J, "J1": j1, "J2": j2, "J3": j3, "J4": j4, "Jf": jf}
+        jf = float(self.alpha @ Z_final.sum(axis=1)) / (T * self.norm.M_X) if self.spec.delivers else 0.0
+        J = float(self.weights @ np.array([j1, j2, j3, j4])) + self.final_weight * jf
+        penalty = base_penalty(self.spec)  # M_C sum C_j of J_e (4.76): in J, not in J1..J4
+        return {"J": J + penalty, "J1": j1, "J2": j2, "J3": j3, "J4": j4, "Jf": jf, "penalty": penalty}
 
 
-__all__ = ["InverseDistanceMoments", "Normalizers", "Objective", "normalizers"]
+__all__ = ["InverseDistanceMoments", "Normalizers", "Objective", "normalizers", "weights"]

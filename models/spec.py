@@ -15,6 +15,10 @@ Point = tuple[float, float]
 FOURIER_MAX_RATIO_TERM = 12
 """A Fourier curve closes only if f_x / f_y = p / q with integers p, q <= this bound."""
 
+COLLECTION_OBJECTIVES = ("P3.1", "P3.2")
+"""Objectives of a collection mission (Chapter 3): P3.1 (3.25) scores J1 alone, P3.2 (3.59)
+adds the potential term (3.48), our J4."""
+
 
 @dataclass(frozen=True)
 class ArrivalSpec:
@@ -77,7 +81,18 @@ class FourierSpec:
     kind: str = "fourier"
 
 
-MotionSpec = WaypointsSpec | EllipseSpec | FourierSpec
+@dataclass(frozen=True)
+class EllipseSequenceSpec:
+    """E_j ellipses (4.70) flown in sequence, each once around, switching at the base
+    (Section 4.3, Theta_j = [Theta_j^1, ..., Theta_j^E]); ``multiplier`` is M_C of the penalty
+    M_C sum_kappa C(Theta_j^kappa) (4.72)-(4.73) added to J (4.76)."""
+
+    ellipses: tuple[EllipseSpec, ...]
+    multiplier: float = 1.0
+    kind: str = "ellipses"
+
+
+MotionSpec = WaypointsSpec | EllipseSpec | FourierSpec | EllipseSequenceSpec
 
 
 @dataclass(frozen=True)
@@ -124,7 +139,8 @@ class AgentSpec:
 @dataclass(frozen=True)
 class MissionSpec:
     """A whole mission. ``kind`` is ``"harvesting"`` (Chapter 4) or ``"collection"``
-    (Chapter 3: no delivery, base optional)."""
+    (Chapter 3: no delivery, base optional). ``objective`` (collection only) selects P3.1
+    (J = J1) or P3.2 (J = J1 + J4), see :data:`COLLECTION_OBJECTIVES`."""
 
     kind: str
     horizon: float
@@ -133,6 +149,7 @@ class MissionSpec:
     agents: tuple[AgentSpec, ...]
     base: BaseSpec | None = None
     q: float = 0.5
+    objective: str = "P3.2"
     name: str = ""
     seed: int | None = None
     extra: dict = field(default_factory=dict, compare=False)

@@ -1,8 +1,9 @@
 """Policies: plug-ins that listen to simulation events and decide (DESIGN.md section 4).
 
 ``make_policy(name, **params)`` builds a registered policy by name; ``POLICIES`` lists the
-names. Built in: ``crh``, the new CRH controller of thesis Section 2.4 (:mod:`policies.crh`).
-Register another (e.g. ``crh-original``) with :func:`register_policy`.
+names. Built in: ``crh``, the new CRH controller of thesis Section 2.4 (:mod:`policies.crh`), and
+``crh-original``, the original CRH of Section 2.3 (:mod:`policies.crh_original`). Register
+another with :func:`register_policy`.
 """
 
 from __future__ import annotations
@@ -38,3 +39,7 @@ def _builtin() -> None:
         from policies.crh import Crh
 
         register_policy("crh", Crh)
+    if "crh-original" not in POLICIES:
+        from policies.crh_original import CrhOriginal
+
+        register_policy("crh-original", CrhOriginal)

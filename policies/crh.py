@@ -7,6 +7,8 @@ active target are skipped (Section 2.9). A control is scored by its immediate re
 plus the reward-to-go: the aggregate J_A (2.29) of each agent's greedy travel-cost tour
 (2.25)-(2.28) over its relative-proximity partition (2.24), after ``lookahead`` levels of the
 look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step controller (2.32)).
+With ``refine = "2opt"`` each greedy tour is improved by 2-opt on its travel cost before it is
+scored (the better reward-to-go estimate the thesis suggests in 5.1.1).
 
 The chosen headings are held for the action horizon h_k (2.22): until the first
 multiple-immediate-target event, or H_k, or an earlier event (a collection, a new or newly
@@ -35,9 +37,11 @@ from policies.crh_terms import (
     partition,
     planning_horizon,
     sparsity,
+    two_opt_path,
 )
 
 REPLAN_MODES = ("event", "time")
+REFINE_MODES = ("none", "2opt")
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
                             "multiple-immediate-target", "horizon"})
 
@@ -46,7 +50,8 @@ EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
 class CrhParams:
     """``lookahead`` K of Algorithm 2; ``gamma`` and ``neighbours`` (K nearest targets) of the
     sparsity factor (2.17); ``delta`` (Delta) and ``b`` of the relative proximity (2.9)-(2.11);
-    ``replan`` "event" (default) or "time" with its ``period``."""
+    ``replan`` "event" (default) or "time" with its ``period``; ``refine`` "none" (the greedy
+    tours (2.25)-(2.27)) or "2opt" (those tours improved by 2-opt, thesis 5.1.1)."""
 
     lookahead: int = 1
     gamma: float = 0.0
@@ -55,6 +60,7 @@ class CrhParams:
     b: int = 2
     replan: str = "event"
     period: float | None = None
+    refine: str = "none"
 
     def __post_init__(self) -> None:
         if self.lookahead < 1:
@@ -65,6 +71,8 @@ class CrhParams:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
         if self.replan not in REPLAN_MODES:
             raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
+        if self.refine not in REFINE_MODES:
+            raise ValueError(f"refine: must be one of {REFINE_MODES}, got {self.refine!r}")
         if self.replan == "time" and not (self.period is not None and self.period > 0):
             raise ValueError(f"period: the time-driven controller needs a period > 0, "
                              f"got {self.period}")
@@ -145,9 +153,10 @@ class Planner:
     # -- the reward-to-go ---------------------------------------------------------------------
 
     def tour(self, first: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Greedy travel-cost tour (2.26)-(2.27) through ``members`` (a boolean mask) from y_first:
-        its order and the cumulative leg lengths from y_first (each leg ends at the capture
-        circle of its target)."""
+        """Greedy travel-cost tour (2.26)-(2.27) through ``members`` (a boolean mask) from y_first,
+        improved by 2-opt on the same travel costs when ``refine = "2opt"``: its order and the
+        cumulative leg lengths from y_first (each leg ends at the capture circle of its
+        target)."""
         key = (first, members.tobytes())
         hit = self._memo.get(key)
         if hit is not None:
@@ -161,6 +170,8 @@ class Planner:
             penalty[cur] = np.inf
             order.append(cur)
         o = np.array(order)
+        if self.p.refine == "2opt":
+            o = two_opt_path(self.cost, o)
         legs = np.maximum(self.dist[o[:-1], o[1:]] - self.s[o[1:]], 0.0)
         out = (o, np.concatenate(([0.0], np.cumsum(legs))))
         self._memo[key] = out

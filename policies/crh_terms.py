@@ -102,3 +102,33 @@ def multiple_immediate_target_time(x: np.ndarray, e: np.ndarray, V: float, Y: np
     if not ok.any():
         return np.inf
     return float((np.maximum(d2[ok] - d2[m], 0.0) / den[ok]).min())
+
+
+def two_opt_path(C: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """2-opt refinement of an open path (the reward-to-go tour, thesis suggestion 5.1.1):
+    reverse the segment order[i+1..j] that lowers the path's total cost sum C[a, b] over its
+    legs a -> b the most, until no reversal does (a local optimum). The first node stays first
+    and the last leg is open, so reversing the whole tail is a move. C may be asymmetric (the
+    travel cost (2.18) of a leg depends on the target it enters): reversed legs are priced with
+    prefix sums of the forward and backward leg costs, all moves (i, j) at once."""
+    o = np.array(order)
+    L = len(o)
+    if L < 3:
+        return o
+    i = np.arange(L - 2)[:, None]
+    j = np.arange(L)[None, :]
+    allowed = j >= i + 2
+    while True:
+        S = C[np.ix_(o, o)]
+        forward, backward = np.diagonal(S, 1), np.diagonal(S, -1)
+        pf = np.concatenate(([0.0], np.cumsum(forward)))
+        pb = np.concatenate(([0.0], np.cumsum(backward)))
+        after_old = np.append(forward, 0.0)  # leg j -> j+1, none after the last node
+        after_new = np.pad(S[1:L - 1, 1:], ((0, 0), (0, 1)))  # leg i+1 -> j+1
+        gain = (forward[:L - 2, None] - pf[1:L - 1, None] + pb[1:L - 1, None]
+                + (pf - pb + after_old)[None, :] - S[:L - 2, :] - after_new)
+        gain = np.where(allowed, gain, -np.inf)
+        a, b = np.unravel_index(int(np.argmax(gain)), gain.shape)
+        if not gain[a, b] > 1e-12 * pf[-1]:
+            return o
+        o[a + 1:b + 1] = o[a + 1:b + 1][::-1]

@@ -31,10 +31,10 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
-from models.motion import CurveMotion
 from models.simulate import simulate
 
 IDLING_LEVELS = 24  # graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
+CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
 
 
 class IPAEstimator:
@@ -46,8 +46,8 @@ class IPAEstimator:
         self.slices: list[slice | None] = []
         size = 0
         for motion in system.motions:
-            if isinstance(motion, CurveMotion):
-                n = len(motion.shape.parameters)
+            if motion.parameters:
+                n = len(motion.parameters)
                 self.slices.append(slice(size, size + n))
                 size += n
             else:
@@ -71,73 +71,99 @@ class IPAEstimator:
             out[:, :, sl] = self.system.motions[j].dposition(ts, exact=self.exact)
         return out
 
-    def _distance_gradient(self, j: int, w: np.ndarray, ts: np.ndarray) -> np.ndarray:
-        """d |s_j(t) - w| / dTheta at times ts, shape (n, P)."""
-        rel = self.system.motions[j].position(ts) - w
+    @staticmethod
+    def _distance_gradient(S: np.ndarray, D: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)."""
+        rel = S - w
         unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
-        return np.einsum("nk,nkp->np", unit, self.ds(j, ts))
+        return np.einsum("nk,nkp->np", unit, D)
+
+    def _paths(self, nodes: np.ndarray, t3: np.ndarray) -> tuple[list, list, list, list]:
+        """Per agent: positions and ds/dTheta (None for waypoints) at the segment's nodes, then
+        at the dJ3 nodes t3. The dJ3 mesh only refines the segment's two end panels, so it holds
+        most of the nodes: each distinct time is evaluated once."""
+        idx = np.minimum(np.searchsorted(t3, nodes), max(t3.size - 1, 0))
+        shared = (t3[idx] == nodes) if t3.size else np.zeros(nodes.size, bool)
+        times = np.concatenate((t3, nodes[~shared]))
+        rows = np.where(shared, idx, t3.size + np.cumsum(~shared) - 1)
+        S, D, S3, D3 = [], [], [], []
+        for j, motion in enumerate(self.system.motions):
+            if self.slices[j] is None:
+                S.append(motion.position(nodes)), D.append(None), S3.append(None), D3.append(None)
+                continue
+            P, dP = motion.position(times), self.ds(j, times)
+            S.append(P[rows]), D.append(dP[rows]), S3.append(P[: t3.size]), D3.append(dP[: t3.size])
+        return S, D, S3, D3
 
     # ---------------------------------------------------------------- between events
     def _segment(self, seg: Segment) -> None:
         s, mode = self.system, seg.mode
-        ts = np.append(seg.nodes, seg.end)
-        dX = np.repeat(self.dX[:, None, :], ts.size, axis=1)  # (M, n + 1, P)
-        dZ = np.repeat(self.dZ[:, :, None, :], ts.size, axis=2)
-        dY = np.repeat(self.dY[:, None, :], ts.size, axis=1)
-        if self.P and ts.size:
+        n = seg.nodes.size
+        dX = np.repeat(self.dX[:, None, :], n + 1, axis=1)  # (M, n + 1, P): the nodes, then the end
+        dZ = np.repeat(self.dZ[:, :, None, :], n + 1, axis=2)
+        dY = np.repeat(self.dY[:, None, :], n + 1, axis=1)
+        if self.P and n:
+            # dJ3: dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
+            # near the mode's ends, far closer than the objective's grading reaches: it depends
+            # on positions only, so it is integrated on a deeper graded mesh
+            t3, w3 = (quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=IDLING_LEVELS)
+                      if s.delivers else (np.empty(0), np.empty(0)))
+            S, D, S3, D3 = self._paths(seg.nodes, t3)
+
+            def moved(j: int, w: np.ndarray) -> np.ndarray:
+                """int grad d . s'_j from the segment's start to each node and to its end: from
+                the values at the nodes, unless the agent passes w within less than a panel's
+                flight, where grad d turns too fast for one polynomial per panel."""
+                motion = s.motions[j]
+                if np.linalg.norm(S[j] - w, axis=-1).min() > CLOSE_PASS * motion.speed * QUAD_PANEL:
+                    return quadrature.running(self._distance_gradient(S[j], D[j], w), seg.start, seg.end, QUAD_PANEL)
+                return quadrature.cumulative(lambda u: self._distance_gradient(motion.position(u), self.ds(j, u), w),
+                                             seg.start, np.append(seg.nodes, seg.end))
+
             for i in np.flatnonzero(mode.connected >= 0):
                 c = mode.connected[i]
                 if mode.empty[i] or self.slices[c] is None:
                     continue
-                rate = s.mu[i, c] / s.r[i, c]
-                moved = rate * quadrature.cumulative(lambda u: self._distance_gradient(c, s.w[i], u), seg.start, ts)
-                dX[i] += moved
-                dZ[i, c] -= moved
+                collected = (s.mu[i, c] / s.r[i, c]) * moved(c, s.w[i])
+                dX[i] += collected
+                dZ[i, c] -= collected
             if s.delivers:
                 for j in np.flatnonzero(mode.at_base):
                     rows = np.flatnonzero(mode.z_positive[:, j])
                     if rows.size == 0 or self.slices[j] is None:
                         continue
-                    out = (s.beta[j] / s.rB[j]) * quadrature.cumulative(
-                        lambda u: self._distance_gradient(j, s.wB, u), seg.start, ts
-                    )
-                    dZ[rows, j] += out
-                    dY[rows] -= out
-        if seg.nodes.size:
-            n = seg.nodes.size
-            grad = self._integrand(seg.nodes, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
+                    delivered = (s.beta[j] / s.rB[j]) * moved(j, s.wB)
+                    dZ[rows, j] += delivered
+                    dY[rows] -= delivered
+            grad = self._integrand(S, D, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
             self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
-            if s.delivers and self.P:
-                # dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
-                # near the mode's ends, far closer than the objective's grading reaches: it
-                # depends on positions only, so integrate it on a deeper graded mesh
-                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=IDLING_LEVELS)
-                g3 = sum(self._idling_gradient(j, s.motions[j].position(t3), self.ds(j, t3))
-                         for j in range(s.N) if self.slices[j] is not None)
+            if s.delivers:
+                g3 = sum(self._idling_gradient(j, S3[j], D3[j]) for j in range(s.N) if D3[j] is not None)
                 self.integrals[2] += w3 @ g3 / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
         self.mode = mode
 
-    def _integrand(self, ts, X, Z, dX, dZ, dY) -> np.ndarray:
-        """(dJ1, dJ2, 0, dJ4)/dTheta at times ts, shape (4, n, P) (dJ3 is integrated apart)."""
+    def _integrand(self, S, D, X, Z, dX, dZ, dY) -> np.ndarray:
+        """(dJ1, dJ2, 0, dJ4)/dTheta at the nodes, shape (4, n, P) (dJ3 is integrated apart),
+        from the agents' positions S and ds/dTheta D there (see :meth:`_paths`)."""
         s, obj = self.system, self.system.objective
         nz, a = obj.norm, obj.alpha
-        n = ts.size
+        n = X.shape[1]
         g1 = np.einsum("i,inp->np", a, dX) / nz.M_X
         g2 = np.einsum("i,inp->np", a, dY) / nz.M_X if s.delivers else np.zeros((n, self.P))
         g4 = np.zeros((n, self.P))
         for j in range(s.N):
-            S = s.motions[j].position(ts)  # (n, 2)
-            ds = self.ds(j, ts)  # (n, 2, P)
             # J4 (4.20): sum_i alpha_i X_i Q_ij + (sum_i alpha_i Z_ij) Q_Bj, Q = |s|^2 m0 - 2 s.m1 + m2
-            Q = np.stack([m.quadratic(S) for m in obj.moments])  # (M, n)
-            dQ = np.stack([np.einsum("nk,nkp->np", m.gradient(S), ds) for m in obj.moments])  # (M, n, P)
-            g4 += np.einsum("i,inp,in->np", a, dX, Q) + np.einsum("i,in,inp->np", a, X, dQ)
+            Q = np.stack([m.quadratic(S[j]) for m in obj.moments])  # (M, n)
+            g4 += np.einsum("i,inp,in->np", a, dX, Q)
+            if D[j] is not None:
+                dQ = np.stack([np.einsum("nk,nkp->np", m.gradient(S[j]), D[j]) for m in obj.moments])  # (M, n, P)
+                g4 += np.einsum("i,in,inp->np", a, X, dQ)
             if obj.base_moments is not None:
                 ZB, dZB = a @ Z[:, j, :], np.einsum("i,inp->np", a, dZ[:, j])
-                QB = obj.base_moments.quadratic(S)
-                dQB = np.einsum("nk,nkp->np", obj.base_moments.gradient(S), ds)
-                g4 += dZB * QB[:, None] + ZB[:, None] * dQB
+                g4 += dZB * obj.base_moments.quadratic(S[j])[:, None]
+                if D[j] is not None:
+                    g4 += ZB[:, None] * np.einsum("nk,nkp->np", obj.base_moments.gradient(S[j]), D[j])
         return np.stack((g1, g2, np.zeros((n, self.P)), g4 / nz.M_R))  # dJ3: see _segment
 
     def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray) -> np.ndarray:
@@ -207,15 +233,17 @@ class IPAEstimator:
 
     # ---------------------------------------------------------------- result
     def gradient(self) -> np.ndarray:
-        """dJ/dTheta over the whole run (call after the run): (4.39) plus dJf of (4.21)."""
-        s = self.system
+        """dJ/dTheta over the whole run (call after the run): (4.39) plus dJf of (4.21), the
+        terms weighted as in the score (:func:`models.objective.weights`: P4.2, P3.1 or P3.2)."""
+        s, obj = self.system, self.system.objective
         T = s.T
-        g1, g2, g3, g4 = self.integrals / T
+        grad = obj.weights @ (self.integrals / T)
         if s.delivers:
-            gf = np.einsum("i,ijp->p", s.objective.alpha, self.dZ) / (T * s.objective.norm.M_X)
-            q = s.spec.q
-            return q * g1 - (1.0 - q) * g2 + g3 + g4 + gf
-        return g1 + g4
+            grad = grad + obj.final_weight * np.einsum("i,ijp->p", obj.alpha, self.dZ) / (T * obj.norm.M_X)
+        for motion, sl in zip(s.motions, self.slices):
+            if sl is not None:
+                grad[sl] += motion.penalty_gradient()  # the penalty of (4.76), 0 but for ellipses
+        return grad
 
     def by_agent(self) -> list[dict | None]:
         """The gradient shaped like each agent's ``motion`` table in the mission file."""
@@ -226,9 +254,12 @@ class IPAEstimator:
                 out.append(None)
                 continue
             gj = g[sl].tolist()
-            names = self.system.motions[j].shape.parameters
+            names = self.system.motions[j].parameters
             if names[0] == "A":  # ellipse (4.70)
                 out.append({"center": gj[0:2], "axes": gj[2:4], "orientation": gj[4]})
+            elif names[0].startswith("ellipses["):  # a sequence of ellipses, 5 entries each
+                out.append({"ellipses": [{"center": gj[k:k + 2], "axes": gj[k + 2:k + 4], "orientation": gj[k + 4]}
+                                         for k in range(0, len(gj), 5)]})
             else:  # Fourier (4.74): a, b, phase_x, phase_y
                 na = sum(1 for name in names if name.startswith("a["))
                 nb = sum(1 for name in names if name.startswith("b["))

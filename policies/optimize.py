@@ -26,8 +26,10 @@ piecewise-linear inflow) iteration ``l`` uses seed ``base_seed + l`` (a fresh sa
 common random numbers for nothing); with deterministic inflow every iteration uses
 ``base_seed``.
 
-Not done yet: the ellipse-through-base penalty M_C C_j (4.72)-(4.73), sequences of E_j
-ellipses per agent and the search over E_j, see ``docs/optimize.md``.
+The family ``ellipses`` flies E_j ellipses per agent in sequence (Section 4.3) with the
+penalty M_C C_j (4.72)-(4.73) in J (its gradient comes with the IPA gradient);
+:func:`search_ellipses` is the search over E_j of Section 4.3: optimize with E ellipses per
+agent, then E + 1, and stop once E + 1 is no better than E. See ``docs/optimize.md``.
 """
 
 from __future__ import annotations
@@ -42,13 +44,16 @@ import pandas as pd
 
 from models.mission import MissionError, validate
 from models.motion import curve_shape
-from models.spec import AgentSpec, EllipseSpec, FourierSpec, MissionSpec
+from models.spec import AgentSpec, EllipseSequenceSpec, EllipseSpec, FourierSpec, MissionSpec
 from policies.ipa import simulate_with_gradient
 from policies.trajectories import agent_theta, theta_of, with_theta
 
-FAMILIES = ("ellipse", "fourier")
+FAMILIES = ("ellipse", "fourier", "ellipses")
+MAX_ELLIPSES = 6
+"""The search over E_j (:func:`search_ellipses`) stops at this many ellipses per agent."""
 TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
-HISTORY_COLUMNS = ("iteration", "seed", *TERMS, "grad_norm", "nu", "step", "backtracks")
+HISTORY_COLUMNS = ("iteration", "seed", *TERMS, "grad_norm", "nu", "step", "backtracks", "penalty")
+"""``penalty``: M_C sum C_j of (4.76), part of J (0 but for ``ellipses`` motions)."""
 
 
 @dataclass
@@ -91,6 +96,8 @@ def ellipse_mask(mission: MissionSpec) -> np.ndarray:
         part = np.zeros(n, dtype=bool)
         if isinstance(agent.motion, EllipseSpec):
             part[2:4] = True
+        if isinstance(agent.motion, EllipseSequenceSpec):
+            part[(np.arange(n) % 5 == 2) | (np.arange(n) % 5 == 3)] = True
         mask.append(part)
     return np.concatenate(mask) if mask else np.zeros(0, dtype=bool)
 
@@ -143,7 +150,7 @@ def optimize(
         norm = float(np.linalg.norm(grad))
         nu = step / (1.0 + l / decay)
         row = {"iteration": l, "seed": run_seed, **{k: float(s[k]) for k in TERMS},
-               "grad_norm": norm, "nu": nu, "step": 0.0, "backtracks": 0}
+               "grad_norm": norm, "nu": nu, "step": 0.0, "backtracks": 0, "penalty": float(s["penalty"])}
         rows.append(row)
         thetas.append(np.array(theta))
         if s["J"] < best[0]:
@@ -177,6 +184,25 @@ def optimize(
     return OptimizeResult(best_mission, np.array(best_theta), history, best_l, stopped, thetas)
 
 
+def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int = MAX_ELLIPSES,
+                    **options) -> tuple[list[tuple[int, OptimizeResult]], int]:
+    """The search over E_j of Section 4.3: for E = first, first + 1, ... optimize (``options``
+    go to :func:`optimize`) from start curves with E ellipses per agent (the same E for every
+    agent, :func:`starting_mission`), and stop once E is no better (best J not lower) than
+    E - 1, or at ``max_ellipses``. Returns every (E, result) tried and the index of the best."""
+    if not 1 <= first <= max_ellipses:
+        raise ValueError(f"ellipses: need 1 <= first <= max_ellipses, got {first}, {max_ellipses}")
+    tried: list[tuple[int, OptimizeResult]] = []
+    best = 0
+    for count in range(first, max_ellipses + 1):
+        tried.append((count, optimize(starting_mission(mission, "ellipses", ellipses=count), **options)))
+        if len(tried) > 1:
+            if not tried[-1][1].J_best < tried[best][1].J_best:
+                break
+            best = len(tried) - 1
+    return tried, best
+
+
 def _report(progress: Callable[[dict], None] | None, row: dict) -> None:
     if progress is not None:
         progress(dict(row))
@@ -208,22 +234,27 @@ def _feasible(mission: MissionSpec, theta: np.ndarray, proposal: np.ndarray,
 # ---------------------------------------------------------------------------------- start curves
 
 
-def starting_mission(mission: MissionSpec, family: str, harmonics: int = 2) -> MissionSpec:
+def starting_mission(mission: MissionSpec, family: str, harmonics: int = 2,
+                     ellipses: int = 1) -> MissionSpec:
     """The mission with every agent flying a curve of ``family``: agents that already fly one
-    keep it; the others get a start curve (:func:`start_curve`). Raises ValueError for an unknown
-    family and :class:`models.mission.MissionError` if no valid start curve fits."""
+    keep it (an ellipse sequence only if it has ``ellipses`` ellipses); the others get a start
+    curve (:func:`start_curve`). Raises ValueError for an unknown family and
+    :class:`models.mission.MissionError` if no valid start curve fits."""
     if family not in FAMILIES:
         raise ValueError(f"family: must be one of {', '.join(FAMILIES)}, got {family!r}")
     if harmonics < 1:
         raise ValueError(f"harmonics: must be >= 1, got {harmonics}")
-    cls = EllipseSpec if family == "ellipse" else FourierSpec
+    if ellipses < 1:
+        raise ValueError(f"ellipses: must be >= 1, got {ellipses}")
+    cls = {"ellipse": EllipseSpec, "fourier": FourierSpec, "ellipses": EllipseSequenceSpec}[family]
     groups = _target_groups(mission)
     agents = []
     for j, agent in enumerate(mission.agents):
-        if isinstance(agent.motion, cls):
+        m = agent.motion
+        if isinstance(m, cls) and not (isinstance(m, EllipseSequenceSpec) and len(m.ellipses) != ellipses):
             agents.append(agent)
         else:
-            agents.append(start_curve(mission, j, family, harmonics, groups[j]))
+            agents.append(start_curve(mission, j, family, harmonics, groups[j], ellipses))
     return validate(dataclasses.replace(mission, agents=tuple(agents)))
 
 
@@ -237,42 +268,50 @@ def _anchor(mission: MissionSpec, agent: AgentSpec) -> np.ndarray:
 def _target_groups(mission: MissionSpec) -> list[list[int]]:
     """Targets split among the agents by angle around the base (or the space's centre):
     contiguous groups of the targets sorted by angle, as even in size as possible."""
-    N, M = mission.N, mission.M
+    return _split_by_angle(mission, list(range(mission.M)), mission.N)
+
+
+def _split_by_angle(mission: MissionSpec, targets: list[int], parts: int) -> list[list[int]]:
+    """``targets`` sorted by angle around the base (or the space's centre) and cut into
+    ``parts`` contiguous groups as even in size as possible."""
     if mission.base is not None:
         center = np.array(mission.base.position)
     else:
         center = np.array([sum(mission.space[0]) / 2, sum(mission.space[1]) / 2])
-    angles = [math.atan2(t.position[1] - center[1], t.position[0] - center[0]) for t in mission.targets]
-    order = sorted(range(M), key=lambda i: (angles[i], i))
-    bounds = np.linspace(0, M, N + 1).round().astype(int) if N else []
-    return [order[bounds[j]:bounds[j + 1]] for j in range(N)]
+    angles = {i: math.atan2(mission.targets[i].position[1] - center[1],
+                            mission.targets[i].position[0] - center[0]) for i in targets}
+    order = sorted(targets, key=lambda i: (angles[i], i))
+    bounds = np.linspace(0, len(order), parts + 1).round().astype(int) if parts else []
+    return [order[bounds[k]:bounds[k + 1]] for k in range(parts)]
 
 
 def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
-                targets: list[int]) -> AgentSpec:
+                targets: list[int], ellipses: int = 1) -> AgentSpec:
     """A start curve for agent ``j`` through its anchor (:func:`_anchor`), reaching toward the
     centroid of ``targets``: an ellipse with semi-major axis a = half the distance to the
     centroid (clamped to [0.05 L, 0.4 L]), b = a / 2, its far vertex at the centroid; or the
     same loop as a first Fourier harmonic (frequency [1, 1]) plus ``harmonics - 1`` harmonics of
-    amplitude 0.01 L. The curve is shrunk by 0.8 until it lies inside the space."""
+    amplitude 0.01 L; or, for ``ellipses``, one such ellipse toward each of ``ellipses`` groups
+    of ``targets`` split by angle (:func:`_split_by_angle`), all through the anchor. The curve
+    is shrunk by 0.8 until it lies inside the space."""
     agent = mission.agents[j]
     L = space_size(mission)
     anchor = _anchor(mission, agent)
-    if targets:
-        centroid = np.mean([mission.targets[i].position for i in targets], axis=0)
+    fallback = 2 * math.pi * j / max(mission.N, 1)
+    if family == "ellipses":
+        loops = [_loop(mission, anchor, group, fallback + 2 * math.pi * k / ellipses)
+                 for k, group in enumerate(_split_by_angle(mission, targets, ellipses))]
     else:
-        centroid = anchor
-    offset = centroid - anchor
-    dist = float(np.linalg.norm(offset))
-    if dist > 1e-9 * L:
-        u = offset / dist
-    else:
-        angle = 2 * math.pi * j / max(mission.N, 1)
-        u = np.array([math.cos(angle), math.sin(angle)])
-    a = min(max(0.5 * dist, 0.05 * L), 0.4 * L)
+        loops = [_loop(mission, anchor, targets, fallback)]
     for _ in range(60):
-        motion = _curve(family, anchor, u, a, 0.5 * a, harmonics, 0.01 * L)
-        start = tuple(float(x) for x in curve_shape(motion, tuple(anchor)).point(0.0))
+        if family == "ellipses":
+            motion = EllipseSequenceSpec(tuple(_curve("ellipse", anchor, u, a, 0.5 * a, 1, 0.0)
+                                               for u, a in loops))
+            start = tuple(float(x) for x in anchor)
+        else:
+            (u, a), = loops
+            motion = _curve(family, anchor, u, a, 0.5 * a, harmonics, 0.01 * L)
+            start = tuple(float(x) for x in curve_shape(motion, tuple(anchor)).point(0.0))
         candidate = dataclasses.replace(agent, motion=motion, start=start)
         agents = list(mission.agents)
         agents[j] = candidate
@@ -282,8 +321,21 @@ def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
         except MissionError as exc:
             if not exc.args or "motion" not in str(exc):
                 raise
-        a *= 0.8
+        loops = [(u, a * 0.8) for u, a in loops]
     raise MissionError(f"agents[{j}].motion", "no start curve through the base fits in the space")
+
+
+def _loop(mission: MissionSpec, anchor: np.ndarray, targets: list[int],
+          fallback: float) -> tuple[np.ndarray, float]:
+    """Direction u from the anchor toward the centroid of ``targets`` (the angle ``fallback``
+    if there are none) and the semi-major axis a = half that distance, clamped to
+    [0.05 L, 0.4 L]."""
+    L = space_size(mission)
+    centroid = np.mean([mission.targets[i].position for i in targets], axis=0) if targets else anchor
+    offset = centroid - anchor
+    dist = float(np.linalg.norm(offset))
+    u = offset / dist if dist > 1e-9 * L else np.array([math.cos(fallback), math.sin(fallback)])
+    return u, min(max(0.5 * dist, 0.05 * L), 0.4 * L)
 
 
 def _curve(family: str, anchor: np.ndarray, u: np.ndarray, a: float, b: float,

@@ -1,9 +1,11 @@
 """Parametric trajectory families and their parameter vectors Theta (Section 4.2.1).
 
 A mission's agents that fly closed curves carry Theta = [Theta_1, ..., Theta_N]: an ellipse
-(4.70) has Theta_j = [A, B, a, b, phi]; a Fourier curve (4.74) has Theta_j = [a_1..a_Gx,
-b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies held fixed (their ratio decides whether
-the curve closes) and a_0, b_0 fixed by the base (4.75). Agents on waypoints carry none.
+(4.70) has Theta_j = [A, B, a, b, phi]; a sequence of E_j ellipses (Section 4.3) has
+Theta_j = [Theta_j^1, ..., Theta_j^E], five entries per ellipse in flight order; a Fourier
+curve (4.74) has Theta_j = [a_1..a_Gx, b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies
+held fixed (their ratio decides whether the curve closes) and a_0, b_0 fixed by the base
+(4.75). Agents on waypoints carry none.
 The layout is the one :class:`policies.ipa.IPAEstimator` uses for its gradient.
 """
 
@@ -14,7 +16,7 @@ import dataclasses
 import numpy as np
 
 from models.motion import curve_shape
-from models.spec import AgentSpec, EllipseSpec, FourierSpec, MissionSpec
+from models.spec import AgentSpec, EllipseSequenceSpec, EllipseSpec, FourierSpec, MissionSpec
 
 
 def agent_theta(agent: AgentSpec) -> np.ndarray:
@@ -22,6 +24,8 @@ def agent_theta(agent: AgentSpec) -> np.ndarray:
     m = agent.motion
     if isinstance(m, EllipseSpec):
         return np.array([*m.center, *m.axes, m.orientation], dtype=float)
+    if isinstance(m, EllipseSequenceSpec):
+        return np.array([x for e in m.ellipses for x in (*e.center, *e.axes, e.orientation)], dtype=float)
     if isinstance(m, FourierSpec):
         return np.array([*m.a, *m.b, *m.phase_x, *m.phase_y], dtype=float)
     return np.empty(0)
@@ -34,13 +38,17 @@ def theta_of(spec: MissionSpec) -> np.ndarray:
 
 def with_agent_theta(agent: AgentSpec, theta: np.ndarray) -> AgentSpec:
     """The agent flying the curve of its family given by ``theta``; an ellipse's start moves
-    with its rho = 0 point, a Fourier curve's stays at its anchor (the base)."""
+    with its rho = 0 point, a Fourier curve's and an ellipse sequence's stay at their anchor
+    (the base)."""
     m = agent.motion
     theta = [float(x) for x in theta]
     if isinstance(m, EllipseSpec):
-        motion = EllipseSpec((theta[0], theta[1]), (theta[2], theta[3]), theta[4])
+        motion = _ellipse(theta)
         start = tuple(float(x) for x in curve_shape(motion, agent.start).point(0.0))
         return dataclasses.replace(agent, motion=motion, start=start)
+    if isinstance(m, EllipseSequenceSpec):
+        ellipses = tuple(_ellipse(theta[k : k + 5]) for k in range(0, len(theta), 5))
+        return dataclasses.replace(agent, motion=dataclasses.replace(m, ellipses=ellipses))
     if isinstance(m, FourierSpec):
         na, nb = len(m.a), len(m.b)
         motion = FourierSpec(
@@ -49,6 +57,11 @@ def with_agent_theta(agent: AgentSpec, theta: np.ndarray) -> AgentSpec:
         )
         return dataclasses.replace(agent, motion=motion)
     return agent
+
+
+def _ellipse(theta: list[float]) -> EllipseSpec:
+    """The ellipse (4.70) of Theta = [A, B, a, b, phi]."""
+    return EllipseSpec((theta[0], theta[1]), (theta[2], theta[3]), theta[4])
 
 
 def with_theta(spec: MissionSpec, theta: np.ndarray) -> MissionSpec:

@@ -35,7 +35,7 @@ def test_time_driven_crh_from_the_command_line(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--replan", "time"], "--period: required"),
     (["--period", "2"], "--period: only applies"),
-    (["--policy", "crh-original"], "--policy: unknown policy 'crh-original'"),
+    (["--policy", "crh-nonexistent"], "--policy: unknown policy 'crh-nonexistent'"),
     (["--gamma", "2"], "--gamma: must be in [0, 1]"),
     (["--delta", "0.5"], "--delta: must be in [0, 0.5)"),
     (["--lookahead", "0"], "--lookahead: must be an integer >= 1"),

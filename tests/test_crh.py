@@ -22,6 +22,7 @@ from policies.crh_terms import (
     sparsity,
     travel_cost,
 )
+from policies.mrcp_optimum import optimal_order
 
 SPACE = ((0.0, 100.0), (0.0, 100.0))
 
@@ -123,7 +124,7 @@ def test_lookahead_as_deep_as_the_targets_vs_exhaustive_optimum():
     for _ in range(n):
         x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
         lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
-        best = max(order_rewards(x, Y, lam, D).values())
+        best = optimal_order(x, Y, lam, D).reward
         got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=7)).summary["total_reward"]
         assert got <= best * (1 + 1e-6)  # capture radius 1e-9 of the space: a hair earlier
         equal += got >= best * (1 - 1e-6)

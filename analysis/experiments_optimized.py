@@ -1,0 +1,263 @@
+"""Chapter 4 tables of optimized trajectories: ``table-4.2`` (Case I) and ``table-4.4`` (Case III).
+
+Each row optimizes the case's trajectories by IPA gradient descent (4.38)
+(:func:`policies.optimize.optimize`) from the start curves of
+:func:`policies.optimize.starting_mission`, then simulates the best iterate once more for its
+figures. Table 4.4's stochastic row optimizes under random piecewise-linear inflow of the same
+mean (:func:`analysis.experiments.with_stochastic_inflow`), a fresh sample path per iteration
+(optimize does so whenever the inflow is random). The TPBVP rows of the thesis are out of scope.
+
+The iteration budgets (:data:`ITERATIONS`) keep each table within minutes on two cores; the
+environment variable ``EDMAS_OPT_ITERATIONS`` overrides them (documented in
+``docs/experiments.md``). Registered in :mod:`analysis.experiments`, which imports this module at
+its end. :func:`load_example`, :func:`optimized_run` and :func:`run_figures` are shared with the
+Chapter 3 experiments (:mod:`analysis.experiments_excitation`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.experiments import (
+    CASE_REFERENCES,
+    ExperimentError,
+    ExperimentOutput,
+    find_example,
+    register,
+    with_stochastic_inflow,
+)
+from analysis.plots import plot_convergence, plot_queues, plot_trajectories
+from analysis.report import markdown_table
+
+ITERATIONS = {"table-4.2": 30, "table-4.3": 10, "table-4.4": 25}
+"""Gradient iterations per row (full runs); ``EDMAS_OPT_ITERATIONS`` overrides them."""
+QUICK_ITERATIONS = 1
+QUICK_HORIZON = 5.0
+"""Quick mode (for tests) runs :data:`QUICK_ITERATIONS` iteration per row on the mission cut to
+this horizon: a much smaller run that exercises every step."""
+FRESH_SEEDS = 5
+"""Fresh sample paths on which a trajectory optimized under random inflow is re-scored."""
+HARMONICS = 2
+"""Fourier harmonics of the start curves (``starting_mission``)."""
+TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
+
+
+def load_example(filename: str) -> Any:
+    """``examples/<filename>`` as a validated mission; a bad file is an ExperimentError."""
+    from models.mission import MissionError, load_mission
+
+    path = find_example(filename)
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        raise ExperimentError(f"{path}: {exc}") from None
+
+
+def iteration_budget(name: str, quick: bool) -> int:
+    """The iterations per row of experiment ``name``: :data:`QUICK_ITERATIONS` in quick mode,
+    else ``EDMAS_OPT_ITERATIONS`` if set, else :data:`ITERATIONS`."""
+    if quick:
+        return QUICK_ITERATIONS
+    text = os.environ.get("EDMAS_OPT_ITERATIONS")
+    if text is None:
+        return ITERATIONS[name]
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ExperimentError(f"EDMAS_OPT_ITERATIONS: must be a positive integer, got {text!r}")
+    return value
+
+
+@dataclass
+class OptimizedRun:
+    """One optimization: its result (``policies.optimize.OptimizeResult``), the best iterate
+    re-simulated with plot samples (``models.simulate.RunResult``) and the wall time of the
+    optimization alone."""
+
+    optimized: Any
+    final: Any
+    wall_time_s: float
+
+
+def optimized_run(mission: Any, iterations: int, **options: Any) -> OptimizedRun:
+    """Optimize ``mission`` by (4.38) and re-simulate its best iterate on the seed it was
+    scored with (the same sample path, so the same J)."""
+    from models.simulate import simulate
+    from policies.optimize import optimize
+
+    started = time.perf_counter()
+    result = optimize(mission, iterations=iterations, **options)
+    wall = time.perf_counter() - started
+    seed = int(result.history["seed"].iloc[result.best_iteration])
+    return OptimizedRun(result, simulate(result.mission, seed=seed), wall)
+
+
+def run_figures(run: OptimizedRun, out_dir: Path, stem: str, title: str) -> list[str]:
+    """Trajectories and queues of the best iterate and J per iteration, as ``stem-*.png``."""
+    names = [f"{stem}-trajectories.png", f"{stem}-queues.png", f"{stem}-convergence.png"]
+    plot_trajectories(run.final, out_dir / names[0])
+    plot_queues(run.final, out_dir / names[1])
+    plot_convergence(run.optimized.history, out_dir / names[2], title)
+    return names
+
+
+def row_of(label: str, run: OptimizedRun, reference: tuple[float, ...]) -> dict[str, Any]:
+    """A table row: the best iterate's objective terms, how the run went, the thesis's
+    (J*, J1*, J2*) in ``thesis_`` columns."""
+    result = run.optimized
+    best = result.history.iloc[result.best_iteration]
+    return {"trajectory": label, **{t: float(best[t]) for t in TERMS},
+            "J_start": result.J_start, "iterations": len(result.history),
+            "best_iteration": result.best_iteration, "stopped": result.stopped,
+            "wall_time_s": run.wall_time_s,
+            **dict(zip(("thesis_J", "thesis_J1", "thesis_J2"), reference))}
+
+
+def fresh_path_mean(mission: Any, seed: int) -> float:
+    """Mean J of ``mission`` over :data:`FRESH_SEEDS` sample paths with seeds not used by the
+    optimizer (``seed + 1000 + k``): an unbiased score of an optimized trajectory."""
+    from models.simulate import simulate
+
+    return float(np.mean([simulate(mission, seed=seed + 1000 + k, plot_samples=0).summary["J"]
+                          for k in range(FRESH_SEEDS)]))
+
+
+def _case_rows(name: str, case: str, mission: Any, quick: bool, out_dir: Path,
+               stochastic: bool) -> tuple[pd.DataFrame, list[str], dict[str, OptimizedRun]]:
+    """Optimize the elliptical and Fourier rows (and the stochastic Fourier row) of a case."""
+    from policies.optimize import starting_mission
+
+    iterations = iteration_budget(name, quick)
+    if quick:
+        mission = replace(mission, horizon=min(mission.horizon, QUICK_HORIZON))
+    _, references = CASE_REFERENCES[case]
+    starts = {"elliptical": starting_mission(mission, "ellipse"),
+              "fourier": starting_mission(mission, "fourier", HARMONICS)}
+    if stochastic:
+        starts["fourier_stochastic"] = with_stochastic_inflow(starts["fourier"])
+    rows, figures, runs = [], [], {}
+    for label, start in starts.items():
+        run = optimized_run(start, iterations)
+        runs[label] = run
+        row = row_of(label, run, references[f"thesis_{label}"])
+        seed = start.seed if start.seed is not None else 0
+        row["J_fresh_paths"] = (fresh_path_mean(run.optimized.mission, seed) if stochastic
+                                and label == "fourier_stochastic" else row["J"])
+        rows.append(row)
+        figures += run_figures(run, out_dir, f"{name}-{label}", f"{name} {label}")
+    if "thesis_tpbvp" in references:
+        rows.append({"trajectory": "tpbvp", "stopped": "not computed (out of scope)",
+                     **dict(zip(("thesis_J", "thesis_J1", "thesis_J2"),
+                                references["thesis_tpbvp"]))})
+    return pd.DataFrame(rows), figures, runs
+
+
+QUICK_NOTE = f", quick mode: cut to T = {QUICK_HORIZON:g}"
+
+SETUP = """\
+Each row optimizes Theta by the IPA gradient descent (4.38) of `policies.optimize.optimize` with
+its default settings (step nu_0 = 0.05, decay 10, tolerance 1e-3 over 10 iterations) and at most
+{iterations} iterations, from the start curves of `starting_mission` (a loop through the base
+toward the centroid of each agent's targets; Fourier: frequency [1, 1], {harmonics} harmonics).
+The reported terms are those of the best evaluated iterate (`best_iteration`), on its own sample
+path; `J_start` is J of the start curves. `wall_time_s` is the optimization's wall time on this
+2-core machine shared with other jobs. The trajectories are ellipses and Fourier curves as in
+the thesis, but without the ellipse-through-base penalty (4.72)-(4.73) and with a single
+ellipse per agent (see docs/optimize.md). The thesis's values are in the `thesis_` columns.
+"""
+
+
+def _degenerate(table: pd.DataFrame) -> str:
+    """A warning for rows whose best trajectory delivered no data (J2 = 0)."""
+    rows = [str(r) for r, j2 in zip(table["trajectory"], table["J2"]) if j2 == 0.0]
+    if not rows:
+        return ""
+    return (f"\n**Degenerate optimum in rows {', '.join(rows)}:** the best trajectory delivers no "
+            "data (J2 = 0, J1 as without any collection): J3 = 0 means the agents stay in the "
+            "base's range all the time, where the idling term J3 is 0 "
+            "(I_j = log(1 + d_Bj^+ prod_i d_ij^+), d_Bj^+ = 0): J = q J1 + J4 ~ 0.25 is a local "
+            "minimum of P4.2 under these normalizations. These rows are not a reproduction of "
+            "the thesis's trajectories; the thesis's through-base penalty (4.72)-(4.73) and "
+            "multi-ellipse search are not implemented (docs/optimize.md).\n")
+
+
+def _comparison(table: pd.DataFrame) -> str:
+    """Fourier vs elliptical J*, ours and the thesis's, and any degenerate row."""
+    rows = table.set_index("trajectory")
+    ours = rows.loc["fourier", "J"] - rows.loc["elliptical", "J"]
+    theirs = rows.loc["fourier", "thesis_J"] - rows.loc["elliptical", "thesis_J"]
+    verdict = "at or below" if ours <= 0 else "above"
+    return (f"Fourier J* minus elliptical J*: **{ours:+.4f}** (ours; Fourier is {verdict} "
+            f"the elliptical row), thesis {theirs:+.4f}." + _degenerate(table))
+
+
+@register("table-4.2", "Case I optimized: elliptical vs Fourier trajectories (thesis Table 4.2, "
+          "Figures 4.4-4.6)", examples=("case-i.toml",))
+def table_4_2(out_dir: Path, quick: bool) -> ExperimentOutput:
+    """Thesis Table 4.2. ``quick``: see :data:`QUICK_HORIZON`."""
+    mission = load_example("case-i.toml")
+    table, figures, _ = _case_rows("table-4.2", "case-i", mission, quick, out_dir, False)
+    body = f"""\
+Mission `examples/case-i.toml` (2 targets, 2 agents, T = {mission.horizon:g}{QUICK_NOTE if quick else ""}; the target positions
+and the base are our choice, the thesis shows them only in figures).
+{SETUP.format(iterations=iteration_budget("table-4.2", quick), harmonics=HARMONICS)}
+The TPBVP row (the thesis's Hamiltonian solution, Section 4.2) is **out of scope**: edmas does
+not solve the TPBVP; the row shows only the thesis's values.
+
+{_comparison(table)} Our numbers are not expected to equal the thesis's: the layout differs
+and the optimizer is local (a different start curve can end elsewhere).
+
+{markdown_table(table)}
+""" + "\n".join(f"![{f}]({f})\n" for f in figures)
+    return ExperimentOutput(table=table, markdown=body, figures=figures)
+
+
+@register("table-4.4", "Case III optimized: elliptical, Fourier and Fourier under stochastic "
+          "inflow (thesis Table 4.4, Figures 4.9-4.11)", examples=("case-iii.toml",))
+def table_4_4(out_dir: Path, quick: bool) -> ExperimentOutput:
+    """Thesis Table 4.4. ``quick``: see :data:`QUICK_HORIZON`."""
+    mission = load_example("case-iii.toml")
+    table, figures, runs = _case_rows("table-4.4", "case-iii", mission, quick, out_dir, True)
+    rows = table.set_index("trajectory")
+    deterministic = rows.loc["fourier", "J"]
+    noisy, fresh = rows.loc["fourier_stochastic", "J"], rows.loc["fourier_stochastic", "J_fresh_paths"]
+    relative = (noisy - deterministic) / abs(deterministic)
+    relative_fresh = (fresh - deterministic) / abs(deterministic)
+    within = "within" if abs(relative) <= 0.10 else "not within"
+    fourier = runs["fourier"]
+    arrival = runs["fourier_stochastic"].optimized.mission.targets[0].arrival
+    spread = arrival.mean if arrival.spread is None else arrival.spread
+    body = f"""\
+Mission `examples/case-iii.toml` (12 targets, 2 agents, T = {mission.horizon:g}{QUICK_NOTE if quick else ""}; target positions our choice, the thesis shows them only in figures).
+{SETUP.format(iterations=iteration_budget("table-4.4", quick), harmonics=HARMONICS)}
+The row `fourier_stochastic` optimizes the Fourier start curves with every inflow replaced by a
+random piecewise-linear rate of mean 0.5 (breakpoints every {arrival.period:g} time unit, values
+uniform on [mean - {spread:g}, mean + {spread:g}]; the thesis does not give these), a fresh
+sample path each iteration (seed base + iteration). Its J* is the best of noisy values, so it is
+optimistic; `J_fresh_paths` re-scores its best trajectory on {FRESH_SEEDS} sample paths the
+optimizer never saw (for the deterministic rows it equals J).
+
+{_comparison(table)}
+Stochastic vs deterministic Fourier J*: {relative:+.1%} ({within} 10%); re-scored on fresh
+paths: {relative_fresh:+.1%}.
+
+Wall time of the Case III Fourier optimization: **{fourier.wall_time_s:.1f} s** for
+{len(fourier.optimized.history)} iterations (stopped: {fourier.optimized.stopped}; the issue's goal
+is under 60 s to convergence).
+
+{markdown_table(table)}
+""" + "\n".join(f"![{f}]({f})\n" for f in figures)
+    return ExperimentOutput(table=table, markdown=body, figures=figures)
+
+
+__all__ = ["ITERATIONS", "OptimizedRun", "load_example", "optimized_run", "run_figures",
+           "iteration_budget", "row_of", "fresh_path_mean"]

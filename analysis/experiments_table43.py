@@ -1,0 +1,80 @@
+"""``table-4.3``: Case II (9 targets, 2 agents, T = 50) with optimized trajectories, two
+ellipses per agent (Section 4.3, J_e of (4.76) with the base penalty M_C sum C_j) and Fourier
+curves ((4.74), J_f), beside the thesis's Table 4.3 (Figures 4.7-4.8).
+
+Both rows start from the built start curves of :func:`policies.optimize.starting_mission` (the
+example mission flies waypoint tours) and run the IPA gradient descent (4.38) through the
+shared helpers of :mod:`analysis.experiments_optimized` (iteration budget, quick mode, rows,
+figures). Registered in :mod:`analysis.experiments`, which imports this module at its end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+
+from analysis import experiments_optimized as optimized
+from analysis.experiments import CASE_REFERENCES, ExperimentOutput, register
+from analysis.report import markdown_table
+
+NAME = "table-4.3"
+ELLIPSES = 2
+"""Ellipses per agent: the thesis's Figure 4.7 solution."""
+
+
+@register(NAME, "Case II optimized: two ellipses per agent vs Fourier trajectories (thesis "
+          "Table 4.3, Figures 4.7-4.8)", examples=("case-ii.toml",))
+def table_4_3(out_dir: Path, quick: bool) -> ExperimentOutput:
+    """Thesis Table 4.3. ``quick``: see :data:`analysis.experiments_optimized.QUICK_HORIZON`."""
+    from policies.optimize import starting_mission
+
+    mission = optimized.load_example("case-ii.toml")
+    iterations = optimized.iteration_budget(NAME, quick)
+    if quick:
+        mission = replace(mission, horizon=min(mission.horizon, optimized.QUICK_HORIZON))
+    _, references = CASE_REFERENCES["case-ii"]
+    starts = {"elliptical": starting_mission(mission, "ellipses", ellipses=ELLIPSES),
+              "fourier": starting_mission(mission, "fourier", optimized.HARMONICS)}
+    rows, figures = [], []
+    for label, start in starts.items():
+        run = optimized.optimized_run(start, iterations)
+        row = optimized.row_of(label, run, references[f"thesis_{label}"])
+        row["penalty"] = float(run.optimized.history["penalty"].iloc[run.optimized.best_iteration])
+        rows.append(row)
+        figures += optimized.run_figures(run, out_dir, f"{NAME}-{label}", f"{NAME} {label}")
+    table = pd.DataFrame(rows)
+    J1 = table.set_index("trajectory")["J1"]
+    body = f"""\
+Mission `examples/case-ii.toml` (9 targets, 2 agents, T = {mission.horizon:g}{optimized.QUICK_NOTE if quick else ""}; sigma = 0.5,
+mu = 50, beta = 500, r = 0.55, r_B = 0.65 as in the thesis; **the target positions are ours**,
+the thesis shows them only in its figures).
+
+Each row optimizes Theta by the IPA gradient descent (4.38) of `policies.optimize.optimize` with
+its default settings (step nu_0 = 0.05, decay 10) and at most {iterations} iterations, from the
+start curves of `starting_mission`. `elliptical`: {ELLIPSES} ellipses per agent flown in sequence
+(family `ellipses`), each toward the centroid of half of the agent's targets, through the base;
+J includes the penalty M_C sum C_j of (4.76) with M_C = 1, reported apart in `penalty` (the
+legs that join an ellipse to the base when it misses it are described in
+docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics. The terms are
+those of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
+optimization's wall time on this shared 2-core machine. `EDMAS_OPT_ITERATIONS` overrides the
+budget.
+
+{optimized._comparison(table)}
+
+{markdown_table(table)}
+**Our numbers differ from the thesis's** (`thesis_` columns, Table 4.3) and are not tuned to
+it. The target layout is ours; the thesis gives neither its start curves, step sizes, iteration
+counts, M_C nor harmonics; and the budget is short, to keep `edmas reproduce` to minutes. For
+scale: a mission in which no target is ever emptied has J1 = 0.5 (X_i = sigma t); ours are
+{J1["elliptical"]:.3f} (elliptical) and {J1["fourier"]:.3f} (Fourier), the thesis's 0.090 and
+0.069. Where J1 stays high the curves have not yet been brought over most targets: a few
+normalized gradient steps from centroid-aimed start curves do not get there (the
+event-excitation problem of Section 3.3, which J3 and J4 only partly solve), and the
+elliptical iterates also spend steps on the stiff penalty (the normalized step has a fixed
+length whatever the penalty's curvature; see docs/optimize.md).
+
+""" + "\n".join(f"![{f}]({f})\n" for f in figures)
+    return ExperimentOutput(table=table, markdown=body, figures=figures)

@@ -1,0 +1,320 @@
+"""Sequences of E_j ellipses through the base (thesis Section 4.3, (4.70)-(4.73), (4.76)):
+the mission format, the motion (positions, crossings, ds/dTheta), the penalty M_C C_j and its
+gradient (A.34)-(A.41), the IPA gradient against finite differences, the optimizer's search
+over E_j and ``edmas optimize --family ellipses``.
+
+Evidence is independent of the code under test: brute-force sampling of positions for the
+range crossings, finite differences of positions and of whole re-simulated sample paths for
+the derivatives, the implicit equation of the ellipse for the penalty.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from analysis.cli import main
+from models.mission import MissionError, dump_toml, mission_from_dict
+from models.motion import CurveMotion, Ellipse, EllipseSequenceMotion, base_penalty
+from models.simulate import simulate
+from models.spec import EllipseSequenceSpec
+from policies.ipa import simulate_with_gradient
+from policies.optimize import ellipse_mask, optimize, search_ellipses, starting_mission
+from policies.trajectories import theta_of, with_theta
+
+BASE = np.array([5.0, 5.0])
+TWO = np.array([[5.0, 6.6, 1.7, 0.9, 1.4], [3.4, 5.2, 1.6, 0.7, 0.1]])  # both pass near BASE
+
+
+def sequence(theta: np.ndarray, base: np.ndarray = BASE) -> EllipseSequenceMotion:
+    return EllipseSequenceMotion([Ellipse(t[:2], t[2:4], t[4]) for t in np.reshape(theta, (-1, 5))],
+                                 base, 1.0, 1.0)
+
+
+def mission_data(ellipses: list[dict], horizon: float = 8.0, **motion) -> dict:
+    return {
+        "kind": "harvesting", "horizon": horizon, "space": [[0, 10], [0, 10]],
+        "base": {"position": BASE.tolist(), "range": 0.6},
+        "targets": [{"position": [6.2, 8.1], "range": 0.6, "collect_rate": 5.0, "initial": 1.0,
+                     "arrival": {"kind": "constant", "rate": 0.5}},
+                    {"position": [2.0, 5.5], "range": 0.6, "collect_rate": 5.0,
+                     "arrival": {"kind": "constant", "rate": 0.5}}],
+        "agents": [{"deliver_rate": 20.0, "motion": {"kind": "ellipses", "ellipses": ellipses, **motion}}],
+    }
+
+
+TWO_TABLES = [{"center": t[:2].tolist(), "axes": t[2:4].tolist(), "orientation": float(t[4])} for t in TWO]
+
+
+# ------------------------------------------------------------------------------ mission format
+
+
+def test_format_round_trip_and_defaults():
+    spec = mission_from_dict(mission_data(TWO_TABLES))
+    motion = spec.agents[0].motion
+    assert isinstance(motion, EllipseSequenceSpec) and len(motion.ellipses) == 2
+    assert motion.multiplier == 1.0 and spec.agents[0].start == (5.0, 5.0)  # anchored at the base
+    assert mission_from_dict(tomllib.loads(dump_toml(spec))) == spec
+    assert theta_of(spec).tolist() == TWO.ravel().tolist()
+    assert theta_of(with_theta(spec, theta_of(spec) + 0.01)).tolist() == (TWO.ravel() + 0.01).tolist()
+    assert ellipse_mask(spec).tolist() == [False, False, True, True, False] * 2
+
+
+@pytest.mark.parametrize("motion, field", [
+    ({"ellipses": []}, "agents[0].motion.ellipses"),
+    ({"ellipses": [{"center": [5, 6], "axes": [1, 0]}]}, "agents[0].motion.ellipses[0].axes[1]"),
+    ({"ellipses": [{"center": [5, 6], "axes": [1, 1], "orient": 0}]}, "agents[0].motion.ellipses[0].orient"),
+    ({"ellipses": [{"center": [5, 9.5], "axes": [1, 1]}]}, "agents[0].motion.ellipses[0]"),
+    ({"ellipses": TWO_TABLES, "multiplier": -1}, "agents[0].motion.multiplier"),
+    ({"ellipses": TWO_TABLES, "harmonics": 2}, "agents[0].motion.harmonics"),
+])
+def test_format_errors_name_the_field(motion, field):
+    data = mission_data([])
+    data["agents"][0]["motion"] = {"kind": "ellipses", **motion}
+    with pytest.raises(MissionError) as err:
+        mission_from_dict(data)
+    assert err.value.field == field and "\n" not in str(err.value)
+
+
+def test_start_must_be_the_base():
+    data = mission_data(TWO_TABLES)
+    data["agents"][0]["start"] = [5.5, 5.0]
+    with pytest.raises(MissionError, match=r"agents\[0\]\.start"):
+        mission_from_dict(data)
+
+
+# ------------------------------------------------------------------------------ the penalty
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.floats(2, 8), st.floats(2, 8), st.floats(0.3, 3), st.floats(0.3, 3), st.floats(0, np.pi))
+def test_penalty_is_the_implicit_equation_and_its_gradient_is_exact(A, B, a, b, phi):
+    e = Ellipse((A, B), (a, b), phi)
+    C, grad = e.base_constraint(BASE)
+    u = e.R.T @ (BASE - e.center)  # the base in the ellipse's frame
+    assert C == pytest.approx((1 - (u[0] / a) ** 2 - (u[1] / b) ** 2) ** 2, rel=1e-9, abs=1e-12)
+    theta = np.array([A, B, a, b, phi])
+    for k in range(5):
+        h = 1e-6 * max(1.0, abs(theta[k]))
+        up, down = theta.copy(), theta.copy()
+        up[k] += h
+        down[k] -= h
+        fd = (Ellipse(up[:2], up[2:4], up[4]).base_constraint(BASE)[0]
+              - Ellipse(down[:2], down[2:4], down[4]).base_constraint(BASE)[0]) / (2 * h)
+        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-6 * max(1.0, C))
+
+
+def test_penalty_vanishes_through_the_base_and_enters_J_only():
+    through = Ellipse((6.5, 5.0), (1.5, 0.8), np.pi)  # rho = 0 point at the base
+    assert through.base_constraint(BASE)[0] == pytest.approx(0.0, abs=1e-28)
+    spec = mission_from_dict(mission_data(TWO_TABLES, multiplier=3.0))
+    s = simulate(spec, plot_samples=0).summary
+    expected = 3.0 * sum(Ellipse(t[:2], t[2:4], t[4]).base_constraint(BASE)[0] for t in TWO)
+    assert s["penalty"] == pytest.approx(expected) == base_penalty(spec) and expected > 0
+    assert s["J"] == pytest.approx(0.5 * s["J1"] - 0.5 * s["J2"] + s["J3"] + s["J4"] + s["Jf"] + s["penalty"])
+
+
+# ------------------------------------------------------------------------------ the motion
+
+
+def test_one_ellipse_through_the_base_is_the_plain_ellipse():
+    e = Ellipse((6.5, 5.0), (1.5, 0.8), np.pi)
+    t = np.linspace(0.0, 30.0, 3001)
+    one, plain = EllipseSequenceMotion([e], BASE, 1.0, 1.0), CurveMotion(e, 1.0)
+    assert one.leg[0] == 0.0 and one.cycle == pytest.approx(plain.lap_time)
+    np.testing.assert_allclose(one.position(t), plain.position(t), atol=1e-12)
+
+
+SAMPLES = np.linspace(0.0, 40.0, 40001)
+
+
+@pytest.fixture(scope="module")
+def path():
+    """Positions of the two-ellipse sequence at SAMPLES (computed once: curves are not cheap)."""
+    return sequence(TWO).position(SAMPLES)
+
+
+def test_path_is_continuous_at_unit_speed_and_switches_at_the_base(path):
+    m, t, p = sequence(TWO), SAMPLES, path
+    assert np.allclose(p[0], BASE)
+    assert np.abs(np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)).max() == pytest.approx(1.0, abs=1e-6)
+    cuts = m.breakpoints(0.0, 40.0)
+    back = m.start[2::3] + m.duration[2::3]  # the end of every ellipse's return leg: T_j^kappa
+    assert np.allclose(m.position(np.concatenate([back, back + m.cycle])), BASE)
+    assert cuts.size > 0 and np.all(np.isin(np.round(back[:1] + m.cycle, 9), np.round(cuts, 9)))
+    v = m.velocity(t[1:-1])
+    fd = (p[2:] - p[:-2]) / (2 * (t[1] - t[0]))
+    far = np.min(np.abs(t[1:-1, None] - cuts[None, :]), axis=1) > 1e-3
+    np.testing.assert_allclose(v[far], fd[far], atol=1e-3)
+
+
+@pytest.mark.parametrize("center, r", [((6.2, 8.1), 0.6), ((5.0, 5.0), 0.65), ((3.0, 5.6), 0.5), ((9, 9), 0.3)])
+def test_range_intervals_match_brute_force(path, center, r):
+    m, t = sequence(TWO), SAMPLES
+    inside = np.linalg.norm(path - center, axis=1) < r
+    found = np.zeros_like(inside)
+    for a, b in m.intervals(np.array(center), r, 0.0, 40.0):
+        found |= (t > a) & (t < b)
+    assert np.sum(found != inside) <= 2 * len(m.intervals(np.array(center), r, 0.0, 40.0))  # edge samples
+
+
+def test_distance_integral_matches_dense_trapezoid(path):
+    m, t = sequence(TWO), SAMPLES
+    d = np.linalg.norm(path - [6.2, 8.1], axis=1)
+    sel = (t >= 3.0) & (t <= 37.0)
+    assert m.distance_integral(np.array([6.2, 8.1]), 3.0, np.array([37.0]))[0] == pytest.approx(
+        np.trapezoid(d[sel], t[sel]), rel=1e-6)
+
+
+@pytest.mark.parametrize("exact", [True, False])
+def test_dposition_includes_the_switch_time_derivatives(exact):
+    m = sequence(TWO)
+    ts = np.random.default_rng(3).uniform(0.0, 40.0, 200)
+    ts = ts[np.min(np.abs(ts[:, None] - m.breakpoints(0.0, 40.0)[None, :]), axis=1) > 1e-3]
+    D = m.dposition(ts, exact=exact)
+    theta = TWO.ravel()
+    errors = []
+    for k in range(theta.size):
+        up, down = theta.copy(), theta.copy()
+        up[k] += 1e-6
+        down[k] -= 1e-6
+        fd = (sequence(up).position(ts) - sequence(down).position(ts)) / 2e-6
+        errors.append(np.abs(fd - D[:, :, k]).max())
+    if exact:
+        assert max(errors) < 1e-6
+    else:  # the phase held fixed (as (A.31)) misses how the arc lengths move the agent
+        assert max(errors) > 1e-2
+
+
+# ------------------------------------------------------------------------------ IPA vs finite differences
+
+PAIRS = 10
+
+
+def _random_mission(rng: np.random.Generator):
+    base = rng.uniform(4.0, 6.0, size=2)
+    agents, points = [], []
+    for _ in range(1):  # one agent keeps the finite differences affordable (up to 10 coordinates)
+        tables = []
+        for _ in range(rng.integers(1, 3)):
+            a, b, phi, u = rng.uniform(1.0, 2.2), rng.uniform(0.5, 1.2), rng.uniform(0, np.pi), rng.uniform(0, 2 * np.pi)
+            R = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+            center = base - R @ [a * np.cos(u), b * np.sin(u)] + rng.uniform(-0.15, 0.15, 2)  # near the base
+            tables.append({"center": center.tolist(), "axes": [a, b], "orientation": phi})
+            rho = np.linspace(0, 2 * np.pi, 200)
+            points.append(center + np.stack((a * np.cos(rho), b * np.sin(rho)), -1) @ R.T)
+        agents.append({"deliver_rate": 20.0, "motion": {"kind": "ellipses", "ellipses": tables,
+                                                        "multiplier": float(rng.uniform(0, 2))}})
+    pts = np.vstack(points)
+    targets = []
+    for _ in range(rng.integers(1, 4)):
+        p = pts[rng.integers(pts.shape[0])] + rng.uniform(-0.25, 0.25, 2)
+        if np.linalg.norm(p - base) > 1.6:
+            targets.append({"position": p.tolist(), "range": 0.6, "collect_rate": 5.0,
+                            "initial": float(rng.uniform(0, 2)), "arrival": {"kind": "constant", "rate": 0.5}})
+    if not targets:
+        return None
+    try:
+        return mission_from_dict({"kind": "harvesting", "horizon": 7.0, "space": [[0, 10], [0, 10]],
+                                  "base": {"position": base.tolist(), "range": 0.6},
+                                  "targets": targets, "agents": agents})
+    except MissionError:  # A5 or an ellipse outside the space: draw again
+        return None
+
+
+@pytest.fixture(scope="module")
+def ipa_pairs():
+    rng = np.random.default_rng(44)
+    rows = []
+    while len(rows) < PAIRS:
+        mission = _random_mission(rng)
+        if mission is None:
+            continue
+        result, estimator = simulate_with_gradient(mission)
+        if result.summary["event_counts"]["delta0"] == 0:
+            continue
+        theta = theta_of(mission)
+        fd = np.empty_like(theta)
+        for k in range(theta.size):
+            h = 1e-6 * max(1.0, abs(theta[k]))
+            up, down = theta.copy(), theta.copy()
+            up[k] += h
+            down[k] -= h
+            fd[k] = (simulate(with_theta(mission, up), plot_samples=0).summary["J"]
+                     - simulate(with_theta(mission, down), plot_samples=0).summary["J"]) / (2 * h)
+        rows.append((mission, result, estimator.gradient(), fd))
+    return rows
+
+
+def test_ipa_equals_finite_differences(ipa_pairs):
+    errors = []
+    for _, _, g, fd in ipa_pairs:
+        scale = np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max() + 1e-12)
+        errors.append(np.abs(g - fd) / scale)
+    errors = np.concatenate(errors)
+    share = float(np.mean(errors <= 1e-3))
+    assert share >= 0.95, f"only {share:.1%} of {errors.size} coordinates within 1e-3"
+    assert any(r.summary["penalty"] > 0 for _, r, _, _ in ipa_pairs)
+    assert any(len(a.motion.ellipses) == 2 for m, *_ in ipa_pairs for a in m.agents)
+
+
+# ------------------------------------------------------------------------------ optimizer and CLI
+
+SMALL = mission_data([], horizon=6.0)
+SMALL["agents"][0]["motion"] = {"kind": "waypoints", "points": [[5, 5], [6.2, 8.1]], "loop": True}
+
+
+def test_start_curves_pass_through_the_base_one_per_group():
+    mission = starting_mission(mission_from_dict(SMALL), "ellipses", ellipses=2)
+    motion = mission.agents[0].motion
+    assert len(motion.ellipses) == 2 and base_penalty(mission) < 1e-20
+    assert np.allclose(sequence(theta_of(mission)).leg, 0.0, atol=1e-12)
+    kept = starting_mission(mission, "ellipses", ellipses=2)
+    assert kept == mission
+    assert len(starting_mission(mission, "ellipses", ellipses=3).agents[0].motion.ellipses) == 3
+
+
+def test_optimize_ellipses_lowers_J_and_search_stops_when_no_better():
+    start = starting_mission(mission_from_dict({**SMALL, "horizon": 10.0}), "ellipses", ellipses=1)
+    result = optimize(start, iterations=4, tol=0.0)
+    assert result.J_best < result.J_start and "penalty" in result.history
+    tried, best = search_ellipses(mission_from_dict(SMALL), iterations=2, tol=0.0, max_ellipses=3)
+    counts = [e for e, _ in tried]
+    assert counts == list(range(1, len(tried) + 1))
+    J = [r.J_best for _, r in tried]
+    assert best == int(np.argmin(J[: best + 1])) and all(J[k] < J[k - 1] for k in range(1, best + 1))
+    assert len(tried) == 3 or J[-1] >= J[best]  # stopped: E + 1 no better than E
+
+
+def test_cli_optimize_ellipses(tmp_path, capsys):
+    path = tmp_path / "small.toml"
+    path.write_text(dump_toml(mission_from_dict(SMALL)), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "2", "--iterations", "2",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["optimize"]["ellipses"] == 2 and "penalty" in summary
+    replay = mission_from_dict(tomllib.loads((out / "optimized.toml").read_text()))
+    assert len(replay.agents[0].motion.ellipses) == 2
+    capsys.readouterr()
+    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "0", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("edmas: error: --ellipses:")
+    assert main(["optimize", str(path), "--family", "fourier", "--ellipses", "2", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+def test_table_4_3_quick(tmp_path):
+    from analysis.experiments import get, run_experiment
+
+    output = run_experiment(get("table-4.3"), tmp_path, quick=True)
+    table = output.table.set_index("trajectory")
+    assert list(table.index) == ["elliptical", "fourier"]
+    assert table.loc["elliptical", "thesis_J"] == 0.19 and table.loc["fourier", "thesis_J1"] == 0.069
+    assert np.isfinite(table["J"]).all() and (table["penalty"] >= 0).all()
+    assert all((tmp_path / f).is_file() for f in output.figures) and len(output.figures) == 6
