@@ -26,6 +26,7 @@ from models.spec import EllipseSequenceSpec
 from policies.ipa import simulate_with_gradient
 from policies.optimize import ellipse_mask, optimize, search_ellipses, starting_mission
 from policies.trajectories import theta_of, with_theta
+from test_ipa import _finite_differences
 
 BASE = np.array([5.0, 5.0])
 TWO = np.array([[5.0, 6.6, 1.7, 0.9, 1.4], [3.4, 5.2, 1.6, 0.7, 0.1]])  # both pass near BASE
@@ -238,16 +239,7 @@ def ipa_pairs():
         result, estimator = simulate_with_gradient(mission)
         if result.summary["event_counts"]["delta0"] == 0:
             continue
-        theta = theta_of(mission)
-        fd = np.empty_like(theta)
-        for k in range(theta.size):
-            h = 1e-6 * max(1.0, abs(theta[k]))
-            up, down = theta.copy(), theta.copy()
-            up[k] += h
-            down[k] -= h
-            fd[k] = (simulate(with_theta(mission, up), plot_samples=0).summary["J"]
-                     - simulate(with_theta(mission, down), plot_samples=0).summary["J"]) / (2 * h)
-        rows.append((mission, result, estimator.gradient(), fd))
+        rows.append((mission, result, estimator.gradient(), _finite_differences(mission)))
     return rows
 
 
