@@ -80,19 +80,27 @@ class IPAEstimator:
 
     def _paths(self, nodes: np.ndarray, t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions and ds/dTheta (None for waypoints) at the segment's nodes, then
-        at the dJ3 nodes t3. The dJ3 mesh only refines the segment's two end panels, so it holds
-        most of the nodes: each distinct time is evaluated once."""
-        idx = np.minimum(np.searchsorted(t3, nodes), max(t3.size - 1, 0))
-        shared = (t3[idx] == nodes) if t3.size else np.zeros(nodes.size, bool)
-        times = np.concatenate((t3, nodes[~shared]))
-        rows = np.where(shared, idx, t3.size + np.cumsum(~shared) - 1)
+        at the dJ3 nodes t3 (None where dI_j is 0 throughout: the agent is in some range for
+        the whole mode, as the mode fixes who is in range). The dJ3 mesh only refines the
+        segment's two end panels, so it holds most of the nodes: each time is evaluated once."""
+        s = self.system
         S, D, S3, D3 = [], [], [], []
-        for j, motion in enumerate(self.system.motions):
-            if self.slices[j] is None:
-                S.append(motion.position(nodes)), D.append(None), S3.append(None), D3.append(None)
+        for j, motion in enumerate(s.motions):
+            S.append(motion.position(nodes))
+            D.append(None if self.slices[j] is None else self.ds(j, nodes))
+            mid = S[j][nodes.size // 2]
+            idle = (s.delivers and np.all(np.linalg.norm(s.w - mid, axis=-1) > s.r[:, j])
+                    and np.linalg.norm(s.wB - mid) > s.rB[j])
+            if D[j] is None or not idle or t3.size == 0:
+                S3.append(None), D3.append(None)
                 continue
-            P, dP = motion.position(times), self.ds(j, times)
-            S.append(P[rows]), D.append(dP[rows]), S3.append(P[: t3.size]), D3.append(dP[: t3.size])
+            idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
+            shared = nodes[idx] == t3
+            extra = t3[~shared]
+            P3, dP3 = np.empty((t3.size, 2)), np.empty((t3.size, 2, self.P))
+            P3[shared], dP3[shared] = S[j][idx[shared]], D[j][idx[shared]]
+            P3[~shared], dP3[~shared] = motion.position(extra), self.ds(j, extra)
+            S3.append(P3), D3.append(dP3)
         return S, D, S3, D3
 
     # ---------------------------------------------------------------- between events
@@ -137,9 +145,9 @@ class IPAEstimator:
                     dY[rows] -= delivered
             grad = self._integrand(S, D, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
             self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
-            if s.delivers:
-                g3 = sum(self._idling_gradient(j, S3[j], D3[j]) for j in range(s.N) if D3[j] is not None)
-                self.integrals[2] += w3 @ g3 / s.objective.norm.M_I
+            for j in range(s.N):
+                if D3[j] is not None:
+                    self.integrals[2] += w3 @ self._idling_gradient(j, S3[j], D3[j]) / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
         self.mode = mode
 
