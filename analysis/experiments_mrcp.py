@@ -84,7 +84,9 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
                                     ("limited_2step", 2, SENSING_FRACTION * side, "none"),
                                     ("limited_3step", 3, SENSING_FRACTION * side, "none"),
                                     ("crh_2opt_2step", 2, None, "2opt"),
-                                    ("crh_2opt_3step", 3, None, "2opt")):
+                                    ("crh_2opt_3step", 3, None, "2opt"),
+                                    ("limited_2opt_2step", 2, SENSING_FRACTION * side, "2opt"),
+                                    ("limited_2opt_3step", 3, SENSING_FRACTION * side, "2opt")):
         tours[key], runs[key] = crh_tour(instance, k, sensing, refine)
         if not is_closed_tour(tours[key], n):
             raise RuntimeError(f"{name}: {key} tour is not a closed tour through every city")
@@ -100,6 +102,7 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
         limited = min(lengths["limited_2step"], lengths["limited_3step"])
         best = min(lengths["crh_2step"], lengths["crh_3step"], limited)
         refined = min(lengths["crh_2opt_2step"], lengths["crh_2opt_3step"])
+        limited_refined = min(lengths["limited_2opt_2step"], lengths["limited_2opt_3step"])
         nn = nearest_neighbour(D)
         thesis = THESIS_TABLE_2_1[name] if metric == "EUC_2D" else (np.nan,) * 5
         rows.append({
@@ -108,7 +111,8 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
             "crh_3step": lengths["crh_3step"], "limited_range": limited,
             "min_error_pct": 100.0 * (best - optimal) / optimal,
             "crh_2opt_2step": lengths["crh_2opt_2step"], "crh_2opt_3step": lengths["crh_2opt_3step"],
-            "crh_2opt": refined, "min_error_2opt_pct": 100.0 * (refined - optimal) / optimal,
+            "crh_2opt": refined, "limited_range_2opt": limited_refined,
+            "min_error_2opt_pct": 100.0 * (min(refined, limited_refined) - optimal) / optimal,
             "crh_2step_exact": exact["crh_2step"], "crh_3step_exact": exact["crh_3step"],
             "nearest_neighbour": tour_length(D, nn), "nn_2opt": tour_length(D, two_opt(D, nn)),
             "metric": metric, "optimal_from": "opt.tour" if opt_file.is_file() else "TSPLIB table",
@@ -182,8 +186,11 @@ last instead of the first maximum, exact instead of tolerant active-set ties, re
 other numbers; deeper look-ahead did not either).
 
 **2-opt-refined reward-to-go** (`refine = "2opt"`, thesis 5.1.1): `crh_2opt_2step`,
-`crh_2opt_3step` and their best `crh_2opt`, whose error is `min_error_2opt_pct`: mean
-**{refined.mean():.2f}%** (best of the original and refined columns: {combined.mean():.2f}%);
+`crh_2opt_3step` and their best `crh_2opt`, the limited-range agent with it
+(`limited_range_2opt`, best of 2 and 3 steps), and `min_error_2opt_pct`, the minimum error over
+these three as `min_error_pct` is over the unrefined three: mean **{refined.mean():.2f}%**
+(goal: under 12%; at or under the thesis's minimum error: {int((refined <= theirs + 1e-9).sum())}
+of {len(euc)}; best of the original and refined columns: {combined.mean():.2f}%);
 instances where it beats the original minimum error: {int((refined < ours - 1e-9).sum())} of
 {len(euc)}. It does not win everywhere: the CRH maximizes the reward, sum of (1 - t_i / D), i.e.
 it minimizes the sum of collection times (a latency objective), and a shorter estimated tour
