@@ -116,8 +116,9 @@ def test_lemma_2_1_only_if_half_fails_on_a_counterexample():
 def test_lookahead_as_deep_as_the_targets_vs_exhaustive_optimum():
     """7 targets, one agent, look-ahead 7: the CRH reward never exceeds the exhaustive optimum
     (it is a feasible tour) and equals it on most instances. Equality on every instance, which
-    the issue asks for, does not hold: the tree branches only over active targets (Section
-    2.4.4), and Lemma 2.1's criterion drops some of them; see docs/mrcp.md."""
+    the issue asks for, does not hold, even with exact active sets: a look-ahead step moves
+    the agent H_k toward an active target without always collecting one (Section 2.4.4), so
+    depth 7 does not enumerate the visit orders; see docs/mrcp.md."""
     rng = np.random.default_rng(5)
     equal = 0
     n = 8
