@@ -474,11 +474,30 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
         _check_a5(targets, base, n_agents)
     agents = tuple(_agent(item, f"agents[{j}]", kind, space, base)
                    for j, item in enumerate(agent_tables))
+    for j, agent in enumerate(agents):
+        _check_loop(agent, horizon, f"agents[{j}].motion.points")
     extra = dict(_table(table.get("extra", {}), "extra"))
     return MissionSpec(kind=kind, horizon=horizon,
                        space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
                        targets=targets, agents=agents, base=base, q=q, objective=objective,
                        name=name, seed=seed, extra=extra)
+
+
+MAX_LOOP_LEGS = 1_000_000
+"""A waypoint loop is laid out leg by leg up to the horizon: at most this many legs."""
+
+
+def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
+    """A looping tour so short that reaching the horizon takes more than :data:`MAX_LOOP_LEGS`
+    legs (e.g. two points 1e-12 apart) is an error, not a hang; a loop of length 0 stays put."""
+    motion = agent.motion
+    if not isinstance(motion, WaypointsSpec) or not motion.loop:
+        return
+    cycle = np.asarray(motion.points, float)
+    length = float(np.linalg.norm(np.roll(cycle, -1, axis=0) - cycle, axis=1).sum())
+    if length > 0.0 and horizon * agent.speed / length * len(cycle) > MAX_LOOP_LEGS:
+        raise MissionError(where, f"the loop is {length:.3g} long: flying it until the horizon "
+                                  f"takes more than {MAX_LOOP_LEGS} legs")
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:

@@ -188,6 +188,8 @@ def arrivals(draw):
 
 @st.composite
 def random_missions(draw):
+    """1-4 targets around a base, 1-3 agents flying waypoint tours, ellipses, sequences of
+    ellipses through the base or Fourier curves through the base, any arrival kind."""
     n_t, n_a = draw(st.integers(1, 4)), draw(st.integers(1, 3))
     base = np.array([draw(st.floats(7.0, 13.0)), draw(st.floats(7.0, 13.0))])
     r_base = draw(st.floats(0.2, 1.0))
@@ -215,7 +217,27 @@ def random_missions(draw):
     agents = []
     for _ in range(n_a):
         agent = {"speed": draw(st.floats(0.3, 2.0)), "deliver_rate": draw(st.floats(0.5, 50.0))}
-        if draw(st.integers(0, 3)) == 0:  # an ellipse through (near) the base and one target
+        pick = draw(st.integers(0, 3))
+        if pick == 1:  # a sequence of ellipses, each through (near) the base and one target
+            ellipses = []
+            for _ in range(draw(st.integers(1, 2))):
+                k = draw(st.integers(0, n_t - 1))
+                tw = np.array(targets[k]["position"])
+                mid, half = 0.5 * (tw + base), 0.5 * float(np.linalg.norm(tw - base))
+                ellipses.append({"center": (mid + draw(st.floats(-0.5, 0.5))).tolist(),
+                                 "axes": [max(0.2, half + draw(st.floats(-0.5, 0.5))), draw(st.floats(0.2, 3.0))],
+                                 "orientation": math.atan2(*(tw - base)[::-1]) + draw(st.floats(-0.3, 0.3))})
+            agent["motion"] = {"kind": "ellipses", "ellipses": ellipses}
+            agent["start"] = base.tolist()
+        elif pick == 2 and draw(st.booleans()):  # a Fourier curve (4.74) through the base (4.75)
+            n_x, n_y = draw(st.integers(1, 2)), draw(st.integers(1, 2))
+            agent["motion"] = {"kind": "fourier", "frequency": draw(st.sampled_from([[1, 1], [1, 2], [2, 1]])),
+                               "a": draw(st.lists(st.floats(0.2, 3.0), min_size=n_x, max_size=n_x)),
+                               "b": draw(st.lists(st.floats(0.2, 3.0), min_size=n_y, max_size=n_y)),
+                               "phase_x": draw(st.lists(st.floats(0.0, 6.3), min_size=n_x, max_size=n_x)),
+                               "phase_y": draw(st.lists(st.floats(0.0, 6.3), min_size=n_y, max_size=n_y))}
+            agent["start"] = base.tolist()
+        elif pick == 0:  # an ellipse through (near) the base and one target
             k = draw(st.integers(0, n_t - 1))
             tw = np.array(targets[k]["position"])
             mid, half = 0.5 * (tw + base), 0.5 * float(np.linalg.norm(tw - base))

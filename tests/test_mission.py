@@ -496,6 +496,8 @@ BAD_CASES = {
                           "targets[2].arrival.spread", "mean"),
     "loop not a bool": (edit("loop = true", "loop = 1"), "agents[0].motion.loop", "true or false"),
     "no waypoints": (edit("[[5, 1], [2, 8]]", "[]"), "agents[0].motion.points", "at least one"),
+    "loop too short for the horizon": (edit("[[5, 1], [2, 8]]", "[[5, 1], [5, 1.000000000001]]"),
+                                       "agents[0].motion.points", "more than 1000000 legs"),
     "zero axis": (edit("axes = [4, 1]", "axes = [4, 0]"), "agents[1].motion.axes[1]", "positive"),
     "missing deliver_rate": (edit("speed = 2\ndeliver_rate = 500\n", "speed = 2\n"),
                              "agents[0].deliver_rate", "required"),
