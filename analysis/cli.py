@@ -19,7 +19,7 @@ import re
 import shutil
 import sys
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
@@ -482,66 +482,11 @@ def _staged(dest: Path) -> Iterator[Path]:
 # --- argument types and messages ----------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
-
-
-def _ellipses_count(text: str) -> int | str:
-    """``--ellipses``: an integer >= 1 or ``auto``."""
-    if text == "auto":
-        return text
-    try:
-        return _positive_int(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 or auto, got {text!r}") from None
-
-
-def _nonnegative_int(text: str) -> int:
-    value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
-
-
 def _int(text: str) -> int:
     try:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-
-
-def _nonnegative_float(text: str) -> float:
-    value = _finite(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
-
-
-def _unit_float(text: str) -> float:
-    value = _finite(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text!r}")
-    return value
-
-
-def _half_float(text: str) -> float:
-    value = _finite(text)
-    if not 0.0 <= value < 0.5:
-        raise argparse.ArgumentTypeError(f"must be in [0, 0.5), got {text!r}")
-    return value
 
 
 def _finite(text: str) -> float:
@@ -552,6 +497,35 @@ def _finite(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return value
+
+
+def _bounded(parse: Callable[[str], Any], ok: Callable[[Any], bool], requirement: str) -> Callable[[str], Any]:
+    """An argparse type: ``parse`` the text, then refuse values failing ``ok`` with
+    "must be <requirement>"."""
+    def check(text: str) -> Any:
+        value = parse(text)
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"must be {requirement}, got {text!r}")
+        return value
+    return check
+
+
+_positive_int = _bounded(_int, lambda v: v >= 1, "an integer >= 1")
+_nonnegative_int = _bounded(_int, lambda v: v >= 0, "an integer >= 0")
+_positive_float = _bounded(_finite, lambda v: v > 0, "a finite number > 0")
+_nonnegative_float = _bounded(_finite, lambda v: v >= 0, "a finite number >= 0")
+_unit_float = _bounded(_finite, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
+_half_float = _bounded(_finite, lambda v: 0.0 <= v < 0.5, "in [0, 0.5)")
+
+
+def _ellipses_count(text: str) -> int | str:
+    """``--ellipses``: an integer >= 1 or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 or auto, got {text!r}") from None
 
 
 def _rephrase(message: str) -> str:
