@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from models.motion import curve_shape
+from models.motion import MAX_LOOP_LEGS, curve_shape, loop_legs
 from models.spec import (
     COLLECTION_OBJECTIVES,
     FOURIER_MAX_RATIO_TERM,
@@ -483,21 +483,17 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
                        name=name, seed=seed, extra=extra)
 
 
-MAX_LOOP_LEGS = 1_000_000
-"""A waypoint loop is laid out leg by leg up to the horizon: at most this many legs."""
-
-
 def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
-    """A looping tour so short that reaching the horizon takes more than :data:`MAX_LOOP_LEGS`
-    legs (e.g. two points 1e-12 apart) is an error, not a hang; a loop of length 0 stays put."""
+    """A looping tour so short that reaching the horizon takes more than
+    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart) is an error, not a
+    hang; a loop of length 0 stays put."""
     motion = agent.motion
-    if not isinstance(motion, WaypointsSpec) or not motion.loop:
+    if not (isinstance(motion, WaypointsSpec) and motion.loop):
         return
-    cycle = np.asarray(motion.points, float)
-    length = float(np.linalg.norm(np.roll(cycle, -1, axis=0) - cycle, axis=1).sum())
-    if length > 0.0 and horizon * agent.speed / length * len(cycle) > MAX_LOOP_LEGS:
-        raise MissionError(where, f"the loop is {length:.3g} long: flying it until the horizon "
-                                  f"takes more than {MAX_LOOP_LEGS} legs")
+    legs = loop_legs(motion.points, agent.speed, horizon)
+    if legs > MAX_LOOP_LEGS:
+        raise MissionError(where, f"the loop is so short that flying it until the horizon takes "
+                                  f"{legs:.3g} legs, more than {MAX_LOOP_LEGS} legs")
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:

@@ -127,6 +127,18 @@ class Motion(ABC):
         return (ts - a) - self.distance_integral(w, a, ts) / r
 
 
+MAX_LOOP_LEGS = 1_000_000
+"""A waypoint loop is laid out leg by leg up to the horizon: at most this many legs."""
+
+
+def loop_legs(points: np.ndarray, speed: float, horizon: float) -> float:
+    """How many legs a loop through ``points`` flies until ``horizon`` (0 for a loop of length 0,
+    where the agent stays put)."""
+    cycle = np.asarray(points, float)
+    length = float(np.linalg.norm(np.roll(cycle, -1, axis=0) - cycle, axis=1).sum())
+    return horizon * speed / length * len(cycle) if length > 0.0 else 0.0
+
+
 class WaypointMotion(Motion):
     """Straight legs at constant speed through waypoints, optionally looping; without a loop
     the agent stays at the last point. Pieces cover [0, inf)."""
@@ -151,6 +163,9 @@ class WaypointMotion(Motion):
             t += length / self.speed
 
         if loop:
+            if loop_legs(points, speed, horizon) > MAX_LOOP_LEGS:
+                raise ValueError(f"motion: the loop is too short to fly until the horizon in at most "
+                                 f"{MAX_LOOP_LEGS} legs")
             add(path[0], path[1])
             while cycle_len > 0.0 and t <= horizon:
                 for a, b in cycle:

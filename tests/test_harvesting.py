@@ -880,3 +880,12 @@ def test_tiny_on_board_queue_is_delivered_without_crash():
     assert res.events.kind.tolist() == ["delta0", "delta+", "base0", "zeta0", "base+"]
     assert res.system.Z[0, 0] == 0.0
     assert res.system.Y[0] == pytest.approx(z_exit, rel=1e-6)
+
+
+def test_a_loop_too_short_for_the_horizon_is_refused_not_flown():
+    # built in Python, without validate(): the motion itself refuses ~1e13 legs (it used to hang)
+    spec = _found_mission([ArrivalSpec(kind="constant", rate=0.5)],
+                          WaypointsSpec(points=((12.0, 10.0), (12.0, 10.000000000001)), loop=True),
+                          [(12.0, 10.0)], [(15.0, 10.0)], 5.0)
+    with pytest.raises(ValueError, match="too short to fly until the horizon"):
+        simulate(spec)
