@@ -65,13 +65,15 @@ class Mode:
 @dataclass(frozen=True)
 class Segment:
     """One mode's stretch of a sample path, as integrated by :meth:`HarvestingSystem.advance`:
-    Gauss-Legendre ``nodes`` and ``weights`` on [start, end], the state at the nodes and at
-    ``end`` (last column), and the mode that held throughout."""
+    Gauss-Legendre ``nodes`` and ``weights`` on [start, end] (the rule of
+    ``quadrature.nodes(start, end, QUAD_PANEL)``), the agents' positions at the nodes, the state
+    at the nodes and at ``end`` (last column), and the mode that held throughout."""
 
     start: float
     end: float
     nodes: np.ndarray
     weights: np.ndarray
+    S: np.ndarray  # (N, n, 2)
     X: np.ndarray  # (M, n + 1)
     Z: np.ndarray  # (M, N, n + 1)
     Y: np.ndarray  # (M, n + 1)
@@ -293,10 +295,11 @@ class HarvestingSystem:
         nodes, weights = quadrature.nodes(self.time, t, QUAD_PANEL)
         ts = np.append(nodes, t)
         X, Z, Y = self.values(ts)
-        f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], self.positions(nodes))
+        S = self.positions(nodes)
+        f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], S)
         self.integrals += f @ weights
         if self.segment_listeners:
-            segment = Segment(self.time, t, nodes, weights, X, Z, Y, self.mode())
+            segment = Segment(self.time, t, nodes, weights, S, X, Z, Y, self.mode())
             for callback in self.segment_listeners:
                 callback(segment)
         self.X, self.Z, self.Y = X[:, -1], Z[:, :, -1], Y[:, -1]

@@ -78,15 +78,15 @@ class IPAEstimator:
         unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
         return np.einsum("nk,nkp->np", unit, D)
 
-    def _paths(self, nodes: np.ndarray, t3: np.ndarray) -> tuple[list, list, list, list]:
-        """Per agent: positions and ds/dTheta (None for waypoints) at the segment's nodes, then
-        at the dJ3 nodes t3 (None where dI_j is 0 throughout: the agent is in some range for
-        the whole mode, as the mode fixes who is in range). The dJ3 mesh only refines the
-        segment's two end panels, so it holds most of the nodes: each time is evaluated once."""
-        s = self.system
-        S, D, S3, D3 = [], [], [], []
+    def _paths(self, seg: Segment, t3: np.ndarray) -> tuple[list, list, list, list]:
+        """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
+        segment's nodes, then at the dJ3 nodes t3 (None where dI_j is 0 throughout: the agent
+        is in some range for the whole mode, as the mode fixes who is in range). The dJ3 mesh
+        only refines the segment's two end panels, so it holds most of the nodes: each time is
+        evaluated once."""
+        s, nodes = self.system, seg.nodes
+        S, D, S3, D3 = list(seg.S), [], [], []
         for j, motion in enumerate(s.motions):
-            S.append(motion.position(nodes))
             D.append(None if self.slices[j] is None else self.ds(j, nodes))
             mid = S[j][nodes.size // 2]
             idle = (s.delivers and np.all(np.linalg.norm(s.w - mid, axis=-1) > s.r[:, j])
@@ -116,7 +116,7 @@ class IPAEstimator:
             # on positions only, so it is integrated on a deeper graded mesh
             t3, w3 = (quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=IDLING_LEVELS)
                       if s.delivers else (np.empty(0), np.empty(0)))
-            S, D, S3, D3 = self._paths(seg.nodes, t3)
+            S, D, S3, D3 = self._paths(seg, t3)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
                 """int grad d . s'_j from the segment's start to each node and to its end: from
