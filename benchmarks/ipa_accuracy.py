@@ -1,11 +1,15 @@
 """IPA against central finite differences on the 50 random pairs of tests/test_ipa.py:
 share of coordinates within 1e-3, median and worst error, for the exact and thesis forms.
 
-    python benchmarks/ipa_accuracy.py        (about 1-2 minutes)
+    python benchmarks/ipa_accuracy.py [--close-pass C]       (about 1-2 minutes)
+
+``--close-pass`` overrides ``policies.ipa.CLOSE_PASS`` (0: spectral running integrals of
+grad d everywhere; a large value: the rule between nodes everywhere).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -14,11 +18,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
+import policies.ipa as ipa  # noqa: E402
 from policies.ipa import simulate_with_gradient  # noqa: E402
 from test_ipa import _finite_differences, _pairs, _relative  # noqa: E402
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--close-pass", type=float, default=ipa.CLOSE_PASS)
+    ipa.CLOSE_PASS = parser.parse_args(argv).close_pass
     exact, thesis = [], []
     for mission in _pairs():
         fd = _finite_differences(mission)
