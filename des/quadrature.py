@@ -56,13 +56,65 @@ def nodes(
 
 
 @lru_cache(maxsize=8)
-def _integration_matrix(order: int) -> np.ndarray:
-    """A with (A f)_k = int_{-1}^{x_k} q for q the polynomial interpolating f at the
-    Gauss-Legendre points x (exact for degree < order): the spectral integration matrix."""
+def _integral_coefficients(order: int) -> np.ndarray:
+    """G, shape (order + 1, order): G f are the Legendre coefficients of y -> int_{-1}^{y} q
+    for q the polynomial interpolating f at the Gauss-Legendre points (exact for degree < order)."""
     x, _ = _reference(order)
     V = np.polynomial.legendre.legvander(x, order - 1)  # V[k, m] = P_m(x_k)
-    integrated = np.polynomial.legendre.legint(np.eye(order), lbnd=-1.0)  # columns: int_{-1} P_m
-    return np.polynomial.legendre.legval(x, integrated).T @ np.linalg.inv(V)
+    return np.polynomial.legendre.legint(np.eye(order), lbnd=-1.0) @ np.linalg.inv(V)
+
+
+@lru_cache(maxsize=8)
+def _integration_matrix(order: int) -> np.ndarray:
+    """A with (A f)_k = int_{-1}^{x_k} q (q as in :func:`_integral_coefficients`): the
+    spectral integration matrix."""
+    x, _ = _reference(order)
+    return np.polynomial.legendre.legvander(x, order) @ _integral_coefficients(order)
+
+
+class CellTable:
+    """The running integral F(x) = int_{edges[0]}^{x} f of a smooth f over fixed cells.
+
+    f is evaluated once, at ``order`` Gauss-Legendre points per cell; F is tabulated at the cell
+    edges and, inside a cell, is the exact integral of f's interpolant there, so F(x) and f(x)
+    at any x cost a small polynomial evaluation and no new evaluation of f. On cells short
+    against f's variation (as :class:`models.motion.CurveMotion` makes them) both are exact to
+    rounding. f maps an array of points to values of shape ``points.shape + tail``.
+    """
+
+    def __init__(self, f: Callable[[np.ndarray], np.ndarray], edges: np.ndarray, order: int) -> None:
+        x, w = _reference(order)
+        self.edges, self.order = np.asarray(edges, float), order
+        self.half = 0.5 * np.diff(self.edges)
+        self.mid = 0.5 * (self.edges[:-1] + self.edges[1:])
+        values = np.asarray(f(self.mid[:, None] + self.half[:, None] * x))  # (cells, order, ...)
+        scale = self.half.reshape((-1, 1) + (1,) * (values.ndim - 2))
+        whole = np.einsum("cl...,l->c...", values, w) * scale[:, 0]
+        self.at_edges = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
+        self._integral = np.einsum("ml,cl...->cm...", _integral_coefficients(order), values) * scale
+        V = np.polynomial.legendre.legvander(x, order - 1)
+        self._interpolant = np.einsum("ml,cl...->cm...", np.linalg.inv(V), values)
+
+    def _locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cell index of each x and its reference coordinate in [-1, 1]."""
+        k = np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.half.size - 1)
+        return k, (x - self.mid[k]) / self.half[k]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """F(x), shape ``x.shape + tail``."""
+        x = np.asarray(x, float)
+        k, y = self._locate(x.ravel())
+        basis = np.polynomial.legendre.legvander(y, self.order)
+        out = self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
+        return out.reshape(x.shape + out.shape[1:])
+
+    def rate(self, x: np.ndarray) -> np.ndarray:
+        """f(x) as interpolated in its cell (F's derivative), shape ``x.shape + tail``."""
+        x = np.asarray(x, float)
+        k, y = self._locate(x.ravel())
+        basis = np.polynomial.legendre.legvander(y, self.order - 1)
+        out = np.einsum("nm,nm...->n...", basis, self._interpolant[k])
+        return out.reshape(x.shape + out.shape[1:])
 
 
 def running(

@@ -443,14 +443,14 @@ class FourierCurve(CurveShape):
 class CurveMotion(Motion):
     """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
 
-    Time along the curve is arc length over speed; a table of arc length at cell edges plus
-    Gauss-Legendre inside a cell gives rho(t) by Newton's method to machine precision. Cells are
-    short (1/256 of a lap per harmonic), so a 6-point rule inside one is exact to rounding and
-    linear interpolation in the table starts Newton within ~1e-5 of the root.
+    Time along the curve is arc length over speed. The arc length S(rho) and its gradient
+    dS/dTheta are :class:`des.quadrature.CellTable` s over short cells (1/256 of a lap per
+    harmonic, 10 Gauss points each: exact to rounding), so rho(t) is Newton's method on a
+    polynomial, started from linear interpolation in the table, with no new curve evaluation.
     """
 
     CELLS_PER_DEGREE = 256
-    ARC_ORDER = 6
+    ARC_ORDER = 10
 
     def __init__(self, shape: CurveShape, speed: float) -> None:
         self.shape = shape
@@ -458,37 +458,35 @@ class CurveMotion(Motion):
         self._rho_memo: tuple[bytes, np.ndarray] | None = None
         cells = self.CELLS_PER_DEGREE * max(1, shape.degree)
         self._edges = np.linspace(0.0, shape.period, cells + 1)
-        pieces = self._arc(self._edges[:-1], self._edges[1:])
-        self._S = np.concatenate(([0.0], np.cumsum(pieces)))
+        self._arc = quadrature.CellTable(lambda rho: np.linalg.norm(shape.tangent(rho), axis=-1), self._edges,
+                                         self.ARC_ORDER)
+        self._S = self._arc.at_edges
         self.length = float(self._S[-1])
         if not self.length > 0.0:
             raise ValueError("motion: the curve has zero length")
         self.lap_time = self.length / self.speed
 
-    def _arc_gradient(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """dS/dTheta of the arc length between lo and hi: int x_rho . d(x_rho)/dTheta / |x_rho|."""
-        x, w = quadrature._reference(self.ARC_ORDER)
-        half = 0.5 * (hi - lo)
-        nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
-        t = self.shape.tangent(nodes)
-        dt = self.shape.tangent_gradient(nodes)
-        integrand = np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True), dt)
-        return np.einsum("...np,n->...p", integrand, w) * half[..., None]
-
     @cached_property
-    def _dS(self) -> np.ndarray:
-        """dS/dTheta at the cell edges of the arc-length table, shape (cells + 1, P)."""
-        pieces = self._arc_gradient(self._edges[:-1], self._edges[1:])
-        return np.vstack((np.zeros(pieces.shape[1]), np.cumsum(pieces, axis=0)))
+    def _arc_gradient(self) -> quadrature.CellTable:
+        """dS/dTheta of the arc length from rho = 0: int x_rho . d(x_rho)/dTheta / |x_rho|."""
+        def integrand(rho: np.ndarray) -> np.ndarray:
+            t = self.shape.tangent(rho)
+            return np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True),
+                             self.shape.tangent_gradient(rho))
+        return quadrature.CellTable(integrand, self._edges, self.ARC_ORDER)
 
     @property
     def parameters(self) -> tuple[str, ...]:
         return self.shape.parameters
 
+    @property
+    def length_gradient(self) -> np.ndarray:
+        """dL/dTheta of the lap length L."""
+        return self._arc_gradient.at_edges[-1]
+
     def arc_gradient_to(self, rho: np.ndarray) -> np.ndarray:
         """dS/dTheta of the arc length S from 0 to rho in [0, period], shape rho.shape + (P,)."""
-        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
-        return self._dS[k] + self._arc_gradient(self._edges[k], rho)
+        return self._arc_gradient(rho)
 
     def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
         """ds_j(t)/dTheta_j, shape (n, 2, P).
@@ -504,23 +502,14 @@ class CurveMotion(Motion):
         if not exact:
             return grad
         lap = np.floor(self.speed * t / self.length)
-        dS = self.arc_gradient_to(rho) + lap[:, None] * self._dS[-1]
+        dS = self.arc_gradient_to(rho) + lap[:, None] * self.length_gradient
         tangent = self.shape.tangent(rho)
         drho = -dS / np.linalg.norm(tangent, axis=-1)[:, None]
         return grad + tangent[:, :, None] * drho[:, None, :]
 
-    def _arc(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Arc length between rho = lo and rho = hi (same cell), Gauss-Legendre."""
-        x, w = quadrature._reference(self.ARC_ORDER)
-        half = 0.5 * (hi - lo)
-        nodes = (0.5 * (hi + lo))[..., None] + half[..., None] * x
-        speed = np.linalg.norm(self.shape.tangent(nodes), axis=-1)
-        return (speed @ w) * half
-
     def _arc_to(self, rho: np.ndarray) -> np.ndarray:
         """Arc length from 0 to rho in [0, period]."""
-        k = np.clip(np.searchsorted(self._edges, rho, side="right") - 1, 0, self._edges.size - 2)
-        return self._S[k] + self._arc(self._edges[k], rho)
+        return self._arc(rho)
 
     def rho(self, t: np.ndarray) -> np.ndarray:
         """rho(t) within the current lap, in [0, period) (read-only; the last call is memoized,
@@ -534,11 +523,11 @@ class CurveMotion(Motion):
         e0, e1 = self._edges[k], self._edges[k + 1]
         rho = e0 + (s - self._S[k]) / (self._S[k + 1] - self._S[k]) * (e1 - e0)
         tol = 4.0 * np.finfo(float).eps * self.length
-        for _ in range(4):  # quadratic convergence: two or three steps from the interpolant
-            err = self._S[k] + self._arc(e0, rho) - s
+        for _ in range(6):  # quadratic convergence: two or three steps from the interpolant
+            err = self._arc(rho) - s
             if np.all(np.abs(err) <= tol):
                 break
-            rho = np.clip(rho - err / np.linalg.norm(self.shape.tangent(rho), axis=-1), e0, e1)
+            rho = np.clip(rho - err / self._arc.rate(rho), e0, e1)
         rho.setflags(write=False)
         self._rho_memo = (key, rho)
         return rho
@@ -632,7 +621,7 @@ class EllipseSequenceMotion(Motion):
             self.sigma[k] = float(curve._arc_to(np.array(rho))) / self.speed
             self._dsigma[k, cols] = (curve.arc_gradient_to(np.array(rho)) + np.linalg.norm(tangent) * drho) / self.speed
             dlap = np.zeros(P)
-            dlap[cols] = curve._dS[-1] / self.speed
+            dlap[cols] = curve.length_gradient / self.speed
             dur += [self.leg[k] / self.speed, curve.lap_time, self.leg[k] / self.speed]
             ddur += [dleg / self.speed, dlap, dleg / self.speed]
             kinds += [(OUT, k), (LAP, k), (BACK, k)]

@@ -6,10 +6,14 @@ Independent evidence: the finite differences re-simulate the perturbed missions 
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
+from scipy.integrate import IntegrationWarning, quad
 
 from models.mission import mission_from_dict
+from models.motion import CurveMotion, Ellipse, FourierCurve
 from models.simulate import simulate
 from policies.ipa import simulate_with_gradient
 from policies.trajectories import theta_of, with_theta
@@ -141,3 +145,34 @@ def test_gradient_is_zero_without_events():
     assert {e for e in result.events.kind} <= {"base+", "base0", "xi+"}
     assert np.all(est.integrals[0] == 0.0) and np.all(est.integrals[1] == 0.0)
     assert np.abs(est.gradient()).max() > 0.0
+
+
+@pytest.mark.parametrize("shape", [
+    Ellipse((5.0, 5.0), (3.0, 2.0), 0.3),
+    Ellipse((5.0, 5.0), (4.0, 0.1), 1.0),  # eccentricity 0.9997: |x_rho| varies on a scale of 1/40
+    FourierCurve((1.0, 1.5), (2.5, 0.6, 0.3), (2.2, 0.4, 0.5), (0.3, 1.1, 0.2), (2.0, 0.2, 0.1), (5.0, 5.0)),
+], ids=["ellipse", "thin-ellipse", "fourier-3:2"])
+def test_arc_length_and_its_gradient_match_adaptive_quadrature(shape):
+    # the phase rho(t) and ds/dTheta rest on the lap tables S(rho), dS/dTheta(rho): check them
+    # against scipy's adaptive quad of |x_rho| and of x_rho . dx_rho/dTheta / |x_rho|
+    motion = CurveMotion(shape, 0.8)
+    rhos = np.random.default_rng(3).uniform(0.0, shape.period, 8)
+    P = len(shape.parameters)
+
+    def dspeed(u, k):
+        t = shape.tangent(u)
+        return float(t @ shape.tangent_gradient(u)[:, k]) / float(np.linalg.norm(t))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IntegrationWarning)
+        S = [quad(lambda u: float(np.linalg.norm(shape.tangent(u))), 0.0, r, epsabs=1e-15, epsrel=1e-15,
+                  limit=500)[0] for r in rhos]
+        dS = [[quad(dspeed, 0.0, r, args=(k,), epsabs=1e-15, epsrel=1e-15, limit=500)[0] for k in range(P)]
+              for r in rhos]
+    np.testing.assert_allclose(motion._arc_to(rhos), S, rtol=0, atol=1e-13 * motion.length)
+    scale = np.abs(motion.length_gradient).max()
+    np.testing.assert_allclose(motion.arc_gradient_to(rhos), dS, rtol=0, atol=1e-13 * scale)
+    t = np.random.default_rng(4).uniform(0.0, 3.0 * motion.lap_time, 40)  # rho(t) inverts S
+    laps = np.floor(t / motion.lap_time)
+    np.testing.assert_allclose(motion._arc_to(motion.rho(t)) + laps * motion.length, 0.8 * t, rtol=0, atol=1e-13 * motion.length)
+

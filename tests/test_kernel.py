@@ -325,6 +325,29 @@ class TestQuadrature:
         want = quadrature.cumulative(f, a, np.append(t, b))
         np.testing.assert_allclose(quadrature.running(f(t), a, b, 0.25, levels=24), want, rtol=0, atol=1e-12)
 
+    @settings(max_examples=60, deadline=None)
+    @given(
+        coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=8),
+        cells=st.integers(1, 20), points=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=20),
+    )
+    def test_cell_table_is_exact_for_polynomials_below_the_order(self, coefs, cells, points):
+        p = np.polynomial.Polynomial(coefs)
+        P = p.integ()
+        edges = np.sort(np.append(np.linspace(-1.0, 2.0, cells + 1)[1:-1] + 0.01 * np.arange(cells - 1), [-1.0, 2.0]))
+        table = quadrature.CellTable(lambda x: np.stack((p(x), -p(x)), axis=-1), edges, 8)
+        x = -1.0 + 3.0 * np.array(points)
+        scale = max(1.0, float(np.polynomial.Polynomial(np.abs(coefs)).integ()(2.0)) * 2)
+        np.testing.assert_allclose(table(x)[:, 0], P(x) - P(-1.0), rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(table(x)[:, 1], -table(x)[:, 0], rtol=0, atol=1e-300)
+        np.testing.assert_allclose(table.rate(x)[:, 0], p(x), rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(table.at_edges[:, 0], P(edges) - P(-1.0), rtol=0, atol=1e-12 * scale)
+
+    def test_cell_table_of_a_smooth_function_is_exact_to_rounding(self):
+        table = quadrature.CellTable(np.cos, np.linspace(0.0, 10.0, 201), 10)
+        x = np.random.default_rng(2).uniform(0.0, 10.0, 500)
+        np.testing.assert_allclose(table(x), np.sin(x), rtol=0, atol=5e-15)
+        np.testing.assert_allclose(table.rate(x), np.cos(x), rtol=0, atol=5e-15)
+
     def test_cumulative_exp(self):
         rng = np.random.default_rng(5)
         ts = rng.uniform(-1.0, 4.0, size=50)
