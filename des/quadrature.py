@@ -25,18 +25,31 @@ GRADING_RATIO = 0.15  # geometric mesh towards each end of a mode
 GRADING_LEVELS = 8
 
 
-def _edges(a: float, b: float, max_panel: float, levels: int) -> np.ndarray:
+Levels = int | tuple[int, int]
+"""Grading levels towards both ends, or (towards a, towards b)."""
+
+
+def _edges(a: float, b: float, max_panel: float, levels: Levels) -> np.ndarray:
     """Panel edges on [a, b]: uniform panels no longer than ``max_panel``, the two end panels
     refined geometrically (ratio 0.15, ``levels`` times) towards a and b."""
+    la, lb = (levels, levels) if isinstance(levels, int) else levels
     panels = max(2, int(np.ceil((b - a) / max_panel)))
     uniform = np.linspace(a, b, panels + 1)
     h0, h1 = uniform[1] - a, b - uniform[-2]
-    grading = GRADING_RATIO ** np.arange(1, levels + 1)
-    return np.concatenate(([a], a + h0 * grading[::-1], uniform[1:-1], b - h1 * grading, [b]))
+    ga, gb = GRADING_RATIO ** np.arange(1, la + 1), GRADING_RATIO ** np.arange(1, lb + 1)
+    return np.concatenate(([a], a + h0 * ga[::-1], uniform[1:-1], b - h1 * gb, [b]))
+
+
+def levels_to_reach(scale: float, a: float, b: float, max_panel: float) -> int:
+    """The fewest grading levels whose smallest panel at an end of [a, b] is below ``scale``."""
+    h = (b - a) / max(2, int(np.ceil((b - a) / max_panel)))
+    if not scale < h:
+        return 0
+    return int(np.ceil(np.log(scale / h) / np.log(GRADING_RATIO)))
 
 
 def nodes(
-    a: float, b: float, max_panel: float, order: int = ORDER, levels: int = GRADING_LEVELS
+    a: float, b: float, max_panel: float, order: int = ORDER, levels: Levels = GRADING_LEVELS
 ) -> tuple[np.ndarray, np.ndarray]:
     """Composite Gauss-Legendre nodes and weights on the panels of :func:`_edges`.
 
@@ -100,25 +113,38 @@ class CellTable:
         k = np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.half.size - 1)
         return k, (x - self.mid[k]) / self.half[k]
 
+    def both(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F(x) and f(x) as interpolated in its cell (F's derivative), each of shape
+        ``x.shape + tail``, from one evaluation of the Legendre basis."""
+        x = np.asarray(x, float)
+        k, y = self._locate(x.ravel())
+        basis = legendre_basis(y, self.order)
+        F = self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
+        f = np.einsum("nm,nm...->n...", basis[:, :-1], self._interpolant[k])
+        return F.reshape(x.shape + F.shape[1:]), f.reshape(x.shape + f.shape[1:])
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
         x = np.asarray(x, float)
         k, y = self._locate(x.ravel())
-        basis = np.polynomial.legendre.legvander(y, self.order)
-        out = self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
+        out = self.at_edges[k] + np.einsum("nm,nm...->n...", legendre_basis(y, self.order), self._integral[k])
         return out.reshape(x.shape + out.shape[1:])
 
-    def rate(self, x: np.ndarray) -> np.ndarray:
-        """f(x) as interpolated in its cell (F's derivative), shape ``x.shape + tail``."""
-        x = np.asarray(x, float)
-        k, y = self._locate(x.ravel())
-        basis = np.polynomial.legendre.legvander(y, self.order - 1)
-        out = np.einsum("nm,nm...->n...", basis, self._interpolant[k])
-        return out.reshape(x.shape + out.shape[1:])
+
+def legendre_basis(y: np.ndarray, degree: int) -> np.ndarray:
+    """P_0(y), ..., P_degree(y) by the three-term recurrence, shape (len(y), degree + 1) (what
+    numpy's legvander returns, without its per-call overhead)."""
+    out = np.empty((degree + 1, y.size))  # rows contiguous for the recurrence
+    out[0] = 1.0
+    if degree:
+        out[1] = y
+    for n in range(1, degree):
+        out[n + 1] = ((2 * n + 1) / (n + 1)) * y * out[n] - (n / (n + 1)) * out[n - 1]
+    return out.T
 
 
 def running(
-    values: np.ndarray, a: float, b: float, max_panel: float, order: int = ORDER, levels: int = GRADING_LEVELS
+    values: np.ndarray, a: float, b: float, max_panel: float, order: int = ORDER, levels: Levels = GRADING_LEVELS
 ) -> np.ndarray:
     """Integrals from a to each node of :func:`nodes` (a, b, ...) and to b, from the integrand's
     ``values`` at those nodes (shape (n, ...)); returns shape (n + 1, ...).

@@ -446,7 +446,7 @@ class CurveMotion(Motion):
     Time along the curve is arc length over speed. The arc length S(rho) and its gradient
     dS/dTheta are :class:`des.quadrature.CellTable` s over short cells (1/256 of a lap per
     harmonic, 10 Gauss points each: exact to rounding), so rho(t) is Newton's method on a
-    polynomial, started from linear interpolation in the table, with no new curve evaluation.
+    polynomial, started from Hermite interpolation in the table, with no new curve evaluation.
     """
 
     CELLS_PER_DEGREE = 256
@@ -461,6 +461,7 @@ class CurveMotion(Motion):
         self._arc = quadrature.CellTable(lambda rho: np.linalg.norm(shape.tangent(rho), axis=-1), self._edges,
                                          self.ARC_ORDER)
         self._S = self._arc.at_edges
+        self._edge_speed = np.linalg.norm(shape.tangent(self._edges), axis=-1)
         self.length = float(self._S[-1])
         if not self.length > 0.0:
             raise ValueError("motion: the curve has zero length")
@@ -521,13 +522,19 @@ class CurveMotion(Motion):
         s = np.mod(self.speed * t, self.length)
         k = np.clip(np.searchsorted(self._S, s, side="right") - 1, 0, self._edges.size - 2)
         e0, e1 = self._edges[k], self._edges[k + 1]
-        rho = e0 + (s - self._S[k]) / (self._S[k + 1] - self._S[k]) * (e1 - e0)
+        # start: the cubic Hermite interpolant of the inverse rho(S), slopes 1 / |x_rho| at the edges
+        dS = self._S[k + 1] - self._S[k]
+        u = (s - self._S[k]) / dS
+        rho = (e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u)
+               + dS * u * (1.0 - u) * ((1.0 - u) / self._edge_speed[k] - u / self._edge_speed[k + 1]))
+        rho = np.clip(rho, e0, e1)
         tol = 4.0 * np.finfo(float).eps * self.length
-        for _ in range(6):  # quadratic convergence: two or three steps from the interpolant
-            err = self._arc(rho) - s
+        for _ in range(6):  # quadratic convergence: one step, then the check, from the Hermite start
+            S, speed = self._arc.both(rho)
+            err = S - s
             if np.all(np.abs(err) <= tol):
                 break
-            rho = np.clip(rho - err / self._arc.rate(rho), e0, e1)
+            rho = np.clip(rho - err / speed, e0, e1)
         rho.setflags(write=False)
         self._rho_memo = (key, rho)
         return rho

@@ -33,7 +33,7 @@ from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
 from models.simulate import simulate
 
-IDLING_LEVELS = 24  # graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
+IDLING_LEVELS = 24  # at most this many graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
 CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
 
 
@@ -78,29 +78,60 @@ class IPAEstimator:
         unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
         return np.einsum("nk,nkp->np", unit, D)
 
-    def _paths(self, seg: Segment, t3: np.ndarray) -> tuple[list, list, list, list]:
+    def _idle(self, seg: Segment) -> list[int]:
+        """The agents with parameters that are out of every range for the whole mode (dI_j is 0
+        while in some range; the mode fixes who is in range, so the middle node tells)."""
+        s = self.system
+        if not s.delivers:
+            return []
+        out = []
+        for j in range(s.N):
+            mid = seg.S[j][seg.nodes.size // 2]
+            if (self.slices[j] is not None and np.all(np.linalg.norm(s.w - mid, axis=-1) > s.r[:, j])
+                    and np.linalg.norm(s.wB - mid) > s.rB[j]):
+                out.append(j)
+        return out
+
+    def _idling_levels(self, seg: Segment, idle: list[int]) -> tuple[int, int]:
+        """Grading levels towards each end of the mode for dJ3. With d_k^+ the smallest of
+        agent j's d^+ (4.15) at an end and Q the product of the others, dI_j there behaves like
+        Q grad d_k . s' / (1 + Q d_k^+): a feature of width max(d_k^+, 1 / Q) / v in time (1 / Q
+        where the mode starts or ends on a range's boundary), which the panels must reach. The
+        end nodes stand for the ends: d^+ changes by at most v times their offset."""
+        s = self.system
+        levels = [quadrature.GRADING_LEVELS, quadrature.GRADING_LEVELS]
+        centers = np.vstack((s.w, s.wB[None, :]))
+        offsets = (seg.nodes[0] - seg.start, seg.end - seg.nodes[-1])
+        for j in idle:
+            v = s.motions[j].speed
+            radii = np.append(s.r[:, j], s.rB[j])
+            ends = seg.S[j][[0, -1]]
+            dplus = np.linalg.norm(ends[:, None, :] - centers[None], axis=-1) - radii  # (2, M + 1)
+            for e, d in enumerate(dplus):
+                k = int(np.argmin(d))
+                log_q = float(np.log(np.maximum(np.delete(d, k), 1e-300)).sum())
+                width = max(d[k] / v - offsets[e], np.exp(-min(log_q, 700.0)) / v)
+                need = quadrature.levels_to_reach(width, seg.start, seg.end, QUAD_PANEL) + 1
+                levels[e] = max(levels[e], min(need, IDLING_LEVELS))
+        return levels[0], levels[1]
+
+    def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
-        segment's nodes, then at the dJ3 nodes t3 (None where dI_j is 0 throughout: the agent
-        is in some range for the whole mode, as the mode fixes who is in range). The dJ3 mesh
-        only refines the segment's two end panels, so it holds most of the nodes: each time is
-        evaluated once."""
+        segment's nodes, then for the ``idle`` agents at the dJ3 nodes t3 (None for the others).
+        The dJ3 mesh only refines the segment's two end panels, so it shares most of its nodes:
+        each time is evaluated once."""
         s, nodes = self.system, seg.nodes
-        S, D, S3, D3 = list(seg.S), [], [], []
-        for j, motion in enumerate(s.motions):
-            D.append(None if self.slices[j] is None else self.ds(j, nodes))
-            mid = S[j][nodes.size // 2]
-            idle = (s.delivers and np.all(np.linalg.norm(s.w - mid, axis=-1) > s.r[:, j])
-                    and np.linalg.norm(s.wB - mid) > s.rB[j])
-            if D[j] is None or not idle or t3.size == 0:
-                S3.append(None), D3.append(None)
-                continue
+        S = list(seg.S)
+        D = [None if self.slices[j] is None else self.ds(j, nodes) for j in range(s.N)]
+        S3, D3 = [None] * s.N, [None] * s.N
+        for j in idle:
             idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
             shared = nodes[idx] == t3
             extra = t3[~shared]
             P3, dP3 = np.empty((t3.size, 2)), np.empty((t3.size, 2, self.P))
             P3[shared], dP3[shared] = S[j][idx[shared]], D[j][idx[shared]]
-            P3[~shared], dP3[~shared] = motion.position(extra), self.ds(j, extra)
-            S3.append(P3), D3.append(dP3)
+            P3[~shared], dP3[~shared] = s.motions[j].position(extra), self.ds(j, extra)
+            S3[j], D3[j] = P3, dP3
         return S, D, S3, D3
 
     # ---------------------------------------------------------------- between events
@@ -112,11 +143,12 @@ class IPAEstimator:
         dY = np.repeat(self.dY[:, None, :], n + 1, axis=1)
         if self.P and n:
             # dJ3: dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
-            # near the mode's ends, far closer than the objective's grading reaches: it depends
-            # on positions only, so it is integrated on a deeper graded mesh
-            t3, w3 = (quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=IDLING_LEVELS)
-                      if s.delivers else (np.empty(0), np.empty(0)))
-            S, D, S3, D3 = self._paths(seg, t3)
+            # near the mode's ends, often closer than the objective's grading reaches: it depends
+            # on positions only, so it is integrated on a mesh graded as deep as needed
+            idle = self._idle(seg)
+            t3, w3 = (quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=self._idling_levels(seg, idle))
+                      if idle else (np.empty(0), np.empty(0)))
+            S, D, S3, D3 = self._paths(seg, idle, t3)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
                 """int grad d . s'_j from the segment's start to each node and to its end: from
@@ -153,20 +185,25 @@ class IPAEstimator:
 
     def _integrand(self, S, D, X, Z, dX, dZ, dY) -> np.ndarray:
         """(dJ1, dJ2, 0, dJ4)/dTheta at the nodes, shape (4, n, P) (dJ3 is integrated apart),
-        from the agents' positions S and ds/dTheta D there (see :meth:`_paths`)."""
+        from the agents' positions S and ds/dTheta D there (see :meth:`_paths`).
+
+        J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj with
+        Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments of the objective),
+        so grad_s sum_i alpha_i X_i Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
         s, obj = self.system, self.system.objective
         nz, a = obj.norm, obj.alpha
         n = X.shape[1]
         g1 = np.einsum("i,inp->np", a, dX) / nz.M_X
         g2 = np.einsum("i,inp->np", a, dY) / nz.M_X if s.delivers else np.zeros((n, self.P))
-        g4 = np.zeros((n, self.P))
+        Sj = np.stack(S)  # (N, n, 2)
+        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
+             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
+        g4 = np.einsum("i,inp,in->np", a, dX, Q)
+        aX = a[:, None] * X
+        c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
         for j in range(s.N):
-            # J4 (4.20): sum_i alpha_i X_i Q_ij + (sum_i alpha_i Z_ij) Q_Bj, Q = |s|^2 m0 - 2 s.m1 + m2
-            Q = np.stack([m.quadratic(S[j]) for m in obj.moments])  # (M, n)
-            g4 += np.einsum("i,inp,in->np", a, dX, Q)
             if D[j] is not None:
-                dQ = np.stack([np.einsum("nk,nkp->np", m.gradient(S[j]), D[j]) for m in obj.moments])  # (M, n, P)
-                g4 += np.einsum("i,in,inp->np", a, X, dQ)
+                g4 += np.einsum("nk,nkp->np", 2.0 * (S[j] * c0[:, None] - c1), D[j])
             if obj.base_moments is not None:
                 ZB, dZB = a @ Z[:, j, :], np.einsum("i,inp->np", a, dZ[:, j])
                 g4 += dZB * obj.base_moments.quadratic(S[j])[:, None]
@@ -213,11 +250,12 @@ class IPAEstimator:
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.exogenous or self.P == 0:
             return np.zeros(self.P)
+        at = np.array([t])  # one array for position, velocity and ds: the phase is solved once
         if event.kind in ("delta0", "delta+", "base0", "base+"):
             w = s.w[i] if event.kind.startswith("delta") else s.wB
-            rel = s.motions[j].position(t) - w
+            rel = s.motions[j].position(at)[0] - w
             unit = rel / np.linalg.norm(rel)
-            return -(unit @ self.ds(j, np.array([t]))[0]) / float(unit @ s.motions[j].velocity(t))
+            return -(unit @ self.ds(j, at)[0]) / float(unit @ s.motions[j].velocity(at)[0])
         if event.kind == "xi0":  # guard X_i (4.40)
             rate = s.rates(t, self.mode)[0][i]
             return -self.dX[i] / rate
@@ -232,10 +270,10 @@ class IPAEstimator:
                 return np.zeros(self.P)
             # guard mu p - sigma: d/dTheta = -(mu/r) grad d . s', d/dt = -(mu/r) grad d . v - sigma'
             k = s.mu[i, c] / s.r[i, c]
-            rel = s.motions[c].position(t) - s.w[i]
+            rel = s.motions[c].position(at)[0] - s.w[i]
             unit = rel / np.linalg.norm(rel)
-            dg = -k * (unit @ self.ds(c, np.array([t]))[0])
-            rate = -k * float(unit @ s.motions[c].velocity(t)) - s.arrivals[i].slope(t)
+            dg = -k * (unit @ self.ds(c, at)[0])
+            rate = -k * float(unit @ s.motions[c].velocity(at)[0]) - s.arrivals[i].slope(t)
             return -dg / rate
         raise ValueError(f"unknown event kind {event.kind!r}")
 

@@ -339,14 +339,15 @@ class TestQuadrature:
         scale = max(1.0, float(np.polynomial.Polynomial(np.abs(coefs)).integ()(2.0)) * 2)
         np.testing.assert_allclose(table(x)[:, 0], P(x) - P(-1.0), rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(table(x)[:, 1], -table(x)[:, 0], rtol=0, atol=1e-300)
-        np.testing.assert_allclose(table.rate(x)[:, 0], p(x), rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(table.both(x)[1][:, 0], p(x), rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(table.at_edges[:, 0], P(edges) - P(-1.0), rtol=0, atol=1e-12 * scale)
 
     def test_cell_table_of_a_smooth_function_is_exact_to_rounding(self):
         table = quadrature.CellTable(np.cos, np.linspace(0.0, 10.0, 201), 10)
         x = np.random.default_rng(2).uniform(0.0, 10.0, 500)
         np.testing.assert_allclose(table(x), np.sin(x), rtol=0, atol=5e-15)
-        np.testing.assert_allclose(table.rate(x), np.cos(x), rtol=0, atol=5e-15)
+        np.testing.assert_allclose(table.both(x)[0], table(x), rtol=0, atol=0)
+        np.testing.assert_allclose(table.both(x)[1], np.cos(x), rtol=0, atol=5e-15)
 
     def test_cumulative_exp(self):
         rng = np.random.default_rng(5)
