@@ -3,8 +3,8 @@ share of coordinates within 1e-3, median and worst error, for the exact and thes
 
     python benchmarks/ipa_accuracy.py [--close-pass C]       (about 1-2 minutes)
 
-``--close-pass`` overrides ``policies.ipa.CLOSE_PASS`` (0: spectral running integrals of
-grad d everywhere; a large value: the rule between nodes everywhere).
+``--close-pass`` overrides ``policies.ipa.CLOSE_PASS`` (0: no grading towards the closest
+approach, the adaptive bisection alone; a large value: grading towards it on every pass).
 """
 
 from __future__ import annotations

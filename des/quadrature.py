@@ -72,9 +72,13 @@ def nodes(
 def _integral_coefficients(order: int) -> np.ndarray:
     """G, shape (order + 1, order): G f are the Legendre coefficients of y -> int_{-1}^{y} q
     for q the polynomial interpolating f at the Gauss-Legendre points (exact for degree < order)."""
-    x, _ = _reference(order)
-    V = np.polynomial.legendre.legvander(x, order - 1)  # V[k, m] = P_m(x_k)
-    return np.polynomial.legendre.legint(np.eye(order), lbnd=-1.0) @ np.linalg.inv(V)
+    return np.polynomial.legendre.legint(np.eye(order), lbnd=-1.0) @ _to_legendre(order)
+
+
+@lru_cache(maxsize=8)
+def _to_legendre(order: int) -> np.ndarray:
+    """The Legendre coefficients of the interpolant from its values at the Gauss-Legendre points."""
+    return np.linalg.inv(np.polynomial.legendre.legvander(_reference(order)[0], order - 1))
 
 
 @lru_cache(maxsize=8)
@@ -95,18 +99,18 @@ class CellTable:
     rounding. f maps an array of points to values of shape ``points.shape + tail``.
     """
 
-    def __init__(self, f: Callable[[np.ndarray], np.ndarray], edges: np.ndarray, order: int) -> None:
+    def __init__(self, f: Callable[[np.ndarray], np.ndarray] | np.ndarray, edges: np.ndarray, order: int) -> None:
+        """``f`` may also be its values at the nodes already, shape (cells, order, ...)."""
         x, w = _reference(order)
         self.edges, self.order = np.asarray(edges, float), order
         self.half = 0.5 * np.diff(self.edges)
         self.mid = 0.5 * (self.edges[:-1] + self.edges[1:])
-        values = np.asarray(f(self.mid[:, None] + self.half[:, None] * x))  # (cells, order, ...)
+        values = np.asarray(f if isinstance(f, np.ndarray) else f(self.mid[:, None] + self.half[:, None] * x))
         scale = self.half.reshape((-1, 1) + (1,) * (values.ndim - 2))
         whole = np.einsum("cl...,l->c...", values, w) * scale[:, 0]
         self.at_edges = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
         self._integral = np.einsum("ml,cl...->cm...", _integral_coefficients(order), values) * scale
-        V = np.polynomial.legendre.legvander(x, order - 1)
-        self._interpolant = np.einsum("ml,cl...->cm...", np.linalg.inv(V), values)
+        self._interpolant = np.einsum("ml,cl...->cm...", _to_legendre(order), values)
 
     def _locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell index of each x and its reference coordinate in [-1, 1]."""
@@ -164,6 +168,84 @@ def running(
     before = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
     out = (inside + before[:-1, None]).reshape(values.shape)
     return np.concatenate((out, before[-1:]))
+
+
+ADAPTIVE_TOL = 1e-11  # the last two Legendre coefficients of a panel, relative to the integrand
+ADAPTIVE_ROUNDS = 40  # bisection rounds at most
+ADAPTIVE_GROWTH = 50  # and at most this many times the rule's panels (a noisy integrand stops there)
+RESOLUTION = 1e-10  # panels are not refined below this fraction of max(1, |t|): their nodes see rounding
+
+
+def _refill(edges0: np.ndarray, vals0: np.ndarray, edges: np.ndarray, f: Callable[[np.ndarray], np.ndarray],
+            order: int) -> np.ndarray:
+    """Node values on the panels of ``edges`` (a refinement of ``edges0``): kept from ``vals0``
+    on the panels no new edge cuts, from ``f`` on the others."""
+    x, _ = _reference(order)
+    at = np.searchsorted(edges, edges0)
+    kept = np.diff(at) == 1
+    vals = np.empty((edges.size - 1,) + vals0.shape[1:])
+    vals[at[:-1][kept]] = vals0[kept]
+    new = np.ones(edges.size - 1, bool)
+    new[at[:-1][kept]] = False
+    if new.any():
+        mid, half = 0.5 * (edges[1:] + edges[:-1])[new], 0.5 * np.diff(edges)[new]
+        out = np.asarray(f((mid[:, None] + half[:, None] * x).ravel()))
+        vals[new] = out.reshape((int(new.sum()),) + vals0.shape[1:])
+    return vals
+
+
+def _unresolved(vals: np.ndarray, order: int, tol: float) -> np.ndarray:
+    """Panels whose interpolant's last two Legendre coefficients exceed ``tol`` times the
+    integrand's largest value (per component): the rule has not resolved the integrand there."""
+    tail = np.abs(np.einsum("ml,cl...->cm...", _to_legendre(order)[-2:], vals)).max(axis=1)  # (cells, ...)
+    scale = np.abs(vals).max(axis=(0, 1))
+    bad = tail > tol * np.maximum(scale, np.finfo(float).tiny)
+    return bad.reshape(bad.shape[0], -1).any(axis=1)
+
+
+def running_adaptive(
+    values: np.ndarray, f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float, *,
+    cuts: np.ndarray = np.empty(0), point: float | None = None, width: float = 0.0, reach: float = 0.0,
+    tol: float = ADAPTIVE_TOL, order: int = ORDER, levels: Levels = GRADING_LEVELS,
+) -> np.ndarray:
+    """:func:`running` for an integrand that may not be smooth on the rule's panels: the
+    integrals from a to each node of :func:`nodes` (a, b, ...) and to b, shape (n + 1, ...),
+    from the ``values`` at those nodes and ``f`` (as for :func:`cumulative`) where more are needed.
+
+    The panels are cut at ``cuts`` (kinks), and within ``reach`` of ``point`` (a feature of
+    ``width``, e.g. the direction to a target an agent passes close by, which turns on the time
+    scale distance / speed) cut there and graded geometrically towards it down to the width.
+    Then every panel whose interpolant's Legendre tail exceeds ``tol`` is bisected, until none
+    is (within :data:`ADAPTIVE_ROUNDS` rounds and :data:`ADAPTIVE_GROWTH` times the panels). No
+    panel is refined below :data:`RESOLUTION` of the time: there a narrower feature acts as a
+    jump at the cut, and rounding (positions differing by 1e-15) is all the tail shows.
+    Where the rule's panels suffice this is :func:`running` and ``f`` is never called."""
+    values = np.asarray(values, dtype=float)
+    if b <= a:
+        return np.zeros((1,) + values.shape[1:])
+    edges0 = _edges(a, b, max_panel, levels)
+    vals0 = values.reshape((edges0.size - 1, order) + values.shape[1:])
+    smallest = RESOLUTION * max(1.0, abs(a), abs(b))
+    extra = np.asarray(cuts, float)
+    if point is not None:
+        L = 0 if width >= reach else int(np.ceil(np.log(max(width, smallest) / reach) / np.log(GRADING_RATIO)))
+        offsets = reach * GRADING_RATIO ** np.arange(max(L, 0) + 1)
+        extra = np.concatenate((extra, [point], point - offsets, point + offsets))
+    extra = extra[(extra > a) & (extra < b)]
+    bad = _unresolved(vals0, order, tol) & (np.diff(edges0) > smallest)
+    if extra.size == 0 and not bad.any():
+        return running(values, a, b, max_panel, order, levels)
+    edges = np.unique(np.concatenate((edges0, extra)))
+    vals = _refill(edges0, vals0, edges, f, order)
+    for _ in range(ADAPTIVE_ROUNDS):
+        bad = _unresolved(vals, order, tol) & (np.diff(edges) > 2.0 * smallest)
+        if not bad.any() or edges.size + bad.sum() > ADAPTIVE_GROWTH * edges0.size:
+            break
+        finer = np.unique(np.concatenate((edges, 0.5 * (edges[:-1] + edges[1:])[bad])))
+        vals, edges = _refill(edges, vals, finer, f, order), finer
+    x, _ = _reference(order)
+    t = (0.5 * (edges0[1:] + edges0[:-1])[:, None] + 0.5 * np.diff(edges0)[:, None] * x).ravel()
+    return CellTable(vals, edges, order)(np.append(t, b))
 
 
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:

@@ -212,8 +212,13 @@ class HarvestingSystem:
         """Agent positions, shape (N, len(ts), 2)."""
         return np.stack([m.position(ts) for m in self.motions])
 
+    def _at(self, j: int, t: float) -> np.ndarray:
+        """s_j(t) for one time, asked as a 1-element array so that position, velocity and ds/dTheta
+        at the same instant share one phase solve (:meth:`models.motion.CurveMotion.rho`)."""
+        return self.motions[j].position(np.array([t]))[0]
+
     def _p(self, i: int, j: int, t: float) -> float:
-        d = float(np.linalg.norm(self.motions[j].position(t) - self.w[i]))
+        d = float(np.linalg.norm(self._at(j, t) - self.w[i]))
         return max(0.0, 1.0 - d / self.r[i, j])
 
     def _sigma(self, i: int, t: float) -> float:
@@ -248,7 +253,7 @@ class HarvestingSystem:
             dZ[i, c] += collect
         if self.delivers:
             for j in np.flatnonzero(mode.at_base):
-                d = float(np.linalg.norm(self.motions[j].position(t) - self.wB))
+                d = float(np.linalg.norm(self._at(j, t) - self.wB))
                 out = self.beta[j] * max(0.0, 1.0 - d / self.rB[j])
                 rows = np.flatnonzero(mode.z_positive[:, j])
                 dZ[rows, j] -= out

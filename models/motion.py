@@ -121,6 +121,34 @@ class Motion(ABC):
         ellipse sequence, (4.76)); zero for the other motions."""
         return np.zeros(len(self.parameters))
 
+    def closest_time(self, w: np.ndarray, lo: float, hi: float, rel: float = 0.05) -> float:
+        """The time in [lo, hi] where |s(t) - w| is least, for a pass with one local minimum
+        there, to within ``rel`` times the closest distance over the speed (the time scale on
+        which the direction to w turns there): the root of g = (s - w) . s' (half the derivative
+        of |s - w|^2), by Newton's method with g' ~ |s'|^2, kept inside the bracket where g
+        changes sign (so a kink of the path, where g jumps, is found by bisection); an end if g
+        keeps its sign."""
+        def g(t: float) -> tuple[float, float]:
+            at = np.array([t])
+            rel_w = self.position(at)[0] - w
+            return float(rel_w @ self.velocity(at)[0]), float(np.linalg.norm(rel_w))
+
+        if g(lo)[0] >= 0.0:
+            return lo
+        if g(hi)[0] <= 0.0:
+            return hi
+        a, b, t = lo, hi, 0.5 * (lo + hi)
+        floor = 1e-14 * max(1.0, abs(hi))
+        while b - a > floor:
+            gt, d = g(t)
+            a, b = (t, b) if gt < 0.0 else (a, t)
+            step = t - gt / self.speed**2
+            t_next = step if a < step < b else 0.5 * (a + b)
+            if abs(t_next - t) <= max(floor, rel * d / self.speed):
+                return t_next
+            t = t_next
+        return t
+
     def integral_p(self, w: np.ndarray, r: float, a: float, ts: np.ndarray) -> np.ndarray:
         """The integrals of 1 - |s(u) - w| / r from a to each t: p of (4.3)-(4.4) while inside."""
         ts = np.asarray(ts, dtype=float)

@@ -151,14 +151,25 @@ class IPAEstimator:
             S, D, S3, D3 = self._paths(seg, idle, t3)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
-                """int grad d . s'_j from the segment's start to each node and to its end: from
-                the values at the nodes, unless the agent passes w within less than a panel's
-                flight, where grad d turns too fast for one polynomial per panel."""
+                """int grad d . s'_j from the segment's start to each node and to its end, from
+                the values at the nodes where one polynomial per panel resolves them (the panels
+                are bisected where not: a sharp turn of the curve, a kink). Where the agent
+                passes w within CLOSE_PASS panels' flight, grad d turns on the time scale
+                delta / v (delta the closest distance): the panels there are first graded
+                towards the closest approach."""
                 motion = s.motions[j]
-                if np.linalg.norm(S[j] - w, axis=-1).min() > CLOSE_PASS * motion.speed * QUAD_PANEL:
-                    return quadrature.running(self._distance_gradient(S[j], D[j], w), seg.start, seg.end, QUAD_PANEL)
-                return quadrature.cumulative(lambda u: self._distance_gradient(motion.position(u), self.ds(j, u), w),
-                                             seg.start, np.append(seg.nodes, seg.end))
+                values = self._distance_gradient(S[j], D[j], w)
+                dist = np.linalg.norm(S[j] - w, axis=-1)
+                close = {}
+                if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
+                    k = int(np.argmin(dist))
+                    t_close = motion.closest_time(w, seg.start if k == 0 else seg.nodes[k - 1],
+                                                  seg.end if k == n - 1 else seg.nodes[k + 1])
+                    delta = float(np.linalg.norm(motion.position(np.array([t_close]))[0] - w))
+                    close = {"point": t_close, "width": delta / motion.speed, "reach": CLOSE_PASS * QUAD_PANEL}
+                return quadrature.running_adaptive(
+                    values, lambda u: self._distance_gradient(motion.position(u), self.ds(j, u), w),
+                    seg.start, seg.end, QUAD_PANEL, cuts=motion.breakpoints(seg.start, seg.end), **close)
 
             for i in np.flatnonzero(mode.connected >= 0):
                 c = mode.connected[i]
@@ -225,19 +236,19 @@ class IPAEstimator:
         log_p = np.where(idle, np.log(safe).sum(axis=0), -np.inf)
         weight = np.where(idle, 1.0 / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P)
         unit = rel / np.where(d > 0.0, d, 1.0)[..., None]
-        terms = np.einsum("mnk,nkp->mnp", unit / safe[..., None], ds)
-        return weight[:, None] * terms.sum(axis=0)
+        return weight[:, None] * np.einsum("nk,nkp->np", (unit / safe[..., None]).sum(axis=0), ds)
 
     # ---------------------------------------------------------------- at events
     def on_event(self, event: Event, view: HarvestingView) -> None:
         s, t = self.system, event.time
         new = view.mode
         tau = self._tau_prime(event)
-        fX0, fZ0, fY0 = s.rates(t, self.mode)
-        fX1, fZ1, fY1 = s.rates(t, new)
-        self.dX += (fX0 - fX1)[:, None] * tau
-        self.dZ += (fZ0 - fZ1)[:, :, None] * tau
-        self.dY += (fY0 - fY1)[:, None] * tau
+        if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
+            fX0, fZ0, fY0 = s.rates(t, self.mode)
+            fX1, fZ1, fY1 = s.rates(t, new)
+            self.dX += (fX0 - fX1)[:, None] * tau
+            self.dZ += (fZ0 - fZ1)[:, :, None] * tau
+            self.dY += (fY0 - fY1)[:, None] * tau
         if event.kind == "xi0":  # Proposition 4.1: X'_i(tau+) = 0 exactly
             self.dX[event.target] = 0.0
         if event.kind == "zeta0":

@@ -24,6 +24,7 @@ from scipy.integrate import IntegrationWarning, quad
 from scipy.optimize import brentq, minimize_scalar
 
 from models.mission import MissionError, load_mission, mission_from_dict
+from models.motion import CurveMotion, Ellipse, WaypointMotion
 from models.spec import AgentSpec, ArrivalSpec, BaseSpec, EllipseSpec, MissionSpec, TargetSpec, WaypointsSpec
 from models.simulate import simulate
 
@@ -463,6 +464,26 @@ def test_ellipse_grazing_a_disk_gives_both_crossings(depth):
     assert ev.time[0] == pytest.approx(t_in, abs=1e-9)
     assert ev.time[1] == pytest.approx(t_out, abs=1e-9)
     assert 0.0 < ev.time[1] - ev.time[0] < 2e-3
+
+
+@pytest.mark.parametrize("offset", [0.3, 1e-6, 0.0])
+def test_closest_time_on_an_ellipse_and_at_a_waypoint_corner(offset):
+    # ellipse: against scipy's bounded minimization of |s(t) - w|; corner: the waypoint itself
+    E, speed = _Ellipse(), 0.7
+    motion = CurveMotion(Ellipse(E.C, E.AXES, E.PHI), speed)
+    t0 = 2.0
+    p = motion.position(np.array([t0]))[0]
+    w = p + offset * np.array([0.6, 0.8])
+    t = motion.closest_time(w, t0 - 0.3, t0 + 0.4)
+    want = t0 if offset == 0.0 else minimize_scalar(
+        lambda u: float(np.linalg.norm(motion.position(np.array([u]))[0] - w)),
+        bounds=(t0 - 0.3, t0 + 0.4), method="bounded", options={"xatol": 1e-12}).x
+    d = float(np.linalg.norm(motion.position(np.array([t]))[0] - w))
+    assert abs(t - want) <= max(1e-12, 0.05 * d / speed)  # to 5% of the time scale d / v it resolves
+    corner = WaypointMotion(np.array([0.0, 0.0]), np.array([[2.0, 0.0], [2.0, 3.0]]), False, 1.0, 10.0)
+    t = corner.closest_time(np.array([2.0 + offset, -offset]), 1.0, 3.0)
+    assert abs(t - 2.0) <= max(1e-12, 0.05 * math.sqrt(2.0) * offset)
+    assert corner.closest_time(np.array([5.0, 0.0]), 0.5, 1.5) == 1.5  # still approaching at the end
 
 
 @pytest.mark.parametrize("rho0,depth", [(1.0, 0.5), (2.5, 0.79), (4.0, 0.2)])

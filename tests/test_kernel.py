@@ -349,6 +349,50 @@ class TestQuadrature:
         np.testing.assert_allclose(table.both(x)[0], table(x), rtol=0, atol=0)
         np.testing.assert_allclose(table.both(x)[1], np.cos(x), rtol=0, atol=5e-15)
 
+    @pytest.mark.parametrize("delta", [1e-1, 1e-4, 1e-8, 0.0])
+    @pytest.mark.parametrize("graded", [True, False])
+    def test_running_adaptive_resolves_a_close_pass(self, delta, graded):
+        # the direction to a point passed at distance delta, (t - p) / sqrt((t - p)^2 + delta^2),
+        # turns on the scale delta; its integral is sqrt((t - p)^2 + delta^2) - sqrt((a - p)^2 + delta^2)
+        a, b, p, panel = 0.3, 2.1, 1.234567, 0.25
+        f = lambda t: np.stack([(t - p) / np.maximum(np.hypot(t - p, delta), 1e-300), np.ones_like(t)], -1)  # noqa: E731
+        t, _ = quadrature.nodes(a, b, panel)
+        exact = np.hypot(np.append(t, b) - p, delta) - np.hypot(a - p, delta)
+        close = {"point": p, "width": delta, "reach": 0.5} if graded else {}
+        got = quadrature.running_adaptive(f(t), f, a, b, panel, **close)
+        np.testing.assert_allclose(got[:, 0], exact, rtol=0, atol=1e-12 if graded else 1e-9)
+        np.testing.assert_allclose(got[:, 1], np.append(t, b) - a, rtol=0, atol=1e-13)
+        if delta <= 1e-4:  # the rule alone does not resolve it
+            assert np.abs(quadrature.running(f(t), a, b, panel)[:, 0] - exact).max() > 1e-6
+
+    def test_running_adaptive_cuts_at_kinks_and_leaves_smooth_integrands_alone(self):
+        a, b, c, panel = 0.0, 1.7, 0.61, 0.25
+        t, _ = quadrature.nodes(a, b, panel)
+        got = quadrature.running_adaptive(np.abs(t - c), lambda u: np.abs(u - c), a, b, panel, cuts=np.array([c]))
+        tt = np.append(t, b)
+        exact = np.where(tt < c, c * tt - tt**2 / 2, c**2 / 2 + (tt - c) ** 2 / 2)
+        np.testing.assert_allclose(got, exact, rtol=0, atol=1e-14)
+
+        def never(u):
+            raise AssertionError("evaluated a smooth integrand again")
+
+        np.testing.assert_allclose(quadrature.running_adaptive(np.cos(t), never, a, b, panel),
+                                   quadrature.running(np.cos(t), a, b, panel), rtol=0, atol=0)
+
+    def test_running_adaptive_stops_on_a_noisy_integrand(self):
+        rng = np.random.default_rng(1)
+        calls = []
+
+        def noise(u):
+            calls.append(u.size)
+            return rng.standard_normal(u.size)
+
+        a, b, panel = 0.0, 1.0, 0.25
+        t, _ = quadrature.nodes(a, b, panel)
+        out = quadrature.running_adaptive(noise(t), noise, a, b, panel)
+        assert np.all(np.isfinite(out))
+        assert sum(calls[1:]) <= 2 * quadrature.ADAPTIVE_GROWTH * t.size  # each bisection evaluates two panels
+
     def test_cumulative_exp(self):
         rng = np.random.default_rng(5)
         ts = rng.uniform(-1.0, 4.0, size=50)
