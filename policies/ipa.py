@@ -136,11 +136,16 @@ class IPAEstimator:
 
     # ---------------------------------------------------------------- between events
     def _segment(self, seg: Segment) -> None:
+        """Integrate X', Z', Y' and dJ1, dJ2, dJ3, dJ4 over one mode. Only the states some
+        flow depends on change, so X', Z', Y' at the nodes are kept as the values at the
+        mode's start plus increments (``dX``: target -> increment; ``dZ``, ``dY``: lists of
+        (rows, agent, increment) and (rows, increment)), each of shape (n + 1, P): the nodes,
+        then the end."""
         s, mode = self.system, seg.mode
         n = seg.nodes.size
-        dX = np.repeat(self.dX[:, None, :], n + 1, axis=1)  # (M, n + 1, P): the nodes, then the end
-        dZ = np.repeat(self.dZ[:, :, None, :], n + 1, axis=2)
-        dY = np.repeat(self.dY[:, None, :], n + 1, axis=1)
+        dX: dict[int, np.ndarray] = {}
+        dZ: list[tuple[np.ndarray, int, np.ndarray]] = []
+        dY: list[tuple[np.ndarray, np.ndarray]] = []
         if self.P and n:
             # dJ3: dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
             # near the mode's ends, often closer than the objective's grading reaches: it depends
@@ -176,51 +181,63 @@ class IPAEstimator:
                 if mode.empty[i] or self.slices[c] is None:
                     continue
                 collected = (s.mu[i, c] / s.r[i, c]) * moved(c, s.w[i])
-                dX[i] += collected
-                dZ[i, c] -= collected
+                dX[int(i)] = collected
+                dZ.append((np.array([i]), int(c), -collected))
             if s.delivers:
                 for j in np.flatnonzero(mode.at_base):
                     rows = np.flatnonzero(mode.z_positive[:, j])
                     if rows.size == 0 or self.slices[j] is None:
                         continue
                     delivered = (s.beta[j] / s.rB[j]) * moved(j, s.wB)
-                    dZ[rows, j] += delivered
-                    dY[rows] -= delivered
-            grad = self._integrand(S, D, seg.X[:, :n], seg.Z[:, :, :n], dX[:, :n], dZ[:, :, :n], dY[:, :n])
-            self.integrals += np.einsum("cnp,n->cp", grad, seg.weights)
+                    dZ.append((rows, int(j), delivered))
+                    dY.append((rows, -delivered))
+            self.integrals += self._integrals(seg, S, D, dX, dZ, dY)
             for j in range(s.N):
                 if D3[j] is not None:
                     self.integrals[2] += w3 @ self._idling_gradient(j, S3[j], D3[j]) / s.objective.norm.M_I
-        self.dX, self.dZ, self.dY = dX[:, -1], dZ[:, :, -1], dY[:, -1]
+        self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
+        for i, inc in dX.items():
+            self.dX[i] += inc[-1]
+        for rows, j, inc in dZ:
+            self.dZ[rows, j] += inc[-1]
+        for rows, inc in dY:
+            self.dY[rows] += inc[-1]
         self.mode = mode
 
-    def _integrand(self, S, D, X, Z, dX, dZ, dY) -> np.ndarray:
-        """(dJ1, dJ2, 0, dJ4)/dTheta at the nodes, shape (4, n, P) (dJ3 is integrated apart),
-        from the agents' positions S and ds/dTheta D there (see :meth:`_paths`).
+    def _integrals(self, seg: Segment, S, D, dX, dZ, dY) -> np.ndarray:
+        """int dJ1, dJ2, 0, dJ4 dt over the segment (shape (4, P); dJ3 is integrated apart),
+        from the agents' positions S and ds/dTheta D at the nodes (see :meth:`_paths`) and the
+        increments of :meth:`_segment`, on the segment's rule.
 
         J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj with
         Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments of the objective),
         so grad_s sum_i alpha_i X_i Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
         s, obj = self.system, self.system.objective
-        nz, a = obj.norm, obj.alpha
-        n = X.shape[1]
-        g1 = np.einsum("i,inp->np", a, dX) / nz.M_X
-        g2 = np.einsum("i,inp->np", a, dY) / nz.M_X if s.delivers else np.zeros((n, self.P))
+        nz, a, w = obj.norm, obj.alpha, seg.weights
+        n, T = w.size, w.sum()
+        X, Z = seg.X[:, :n], seg.Z[:, :, :n]
+        out = np.zeros((4, self.P))
+        out[0] = (a @ self.dX) * T + sum(a[i] * (w @ inc[:n]) for i, inc in dX.items())
+        if s.delivers:
+            out[1] = (a @ self.dY) * T + sum(a[rows].sum() * (w @ inc[:n]) for rows, inc in dY)
         Sj = np.stack(S)  # (N, n, 2)
         Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
              + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
-        g4 = np.einsum("i,inp,in->np", a, dX, Q)
+        g4 = (a[:, None] * self.dX).T @ (Q @ w) + sum(a[i] * ((w * Q[i]) @ inc[:n]) for i, inc in dX.items())
         aX = a[:, None] * X
         c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
         for j in range(s.N):
             if D[j] is not None:
-                g4 += np.einsum("nk,nkp->np", 2.0 * (S[j] * c0[:, None] - c1), D[j])
+                g4 += w @ np.einsum("nk,nkp->np", 2.0 * (S[j] * c0[:, None] - c1), D[j])
             if obj.base_moments is not None:
-                ZB, dZB = a @ Z[:, j, :], np.einsum("i,inp->np", a, dZ[:, j])
-                g4 += dZB * obj.base_moments.quadratic(S[j])[:, None]
+                QB = obj.base_moments.quadratic(S[j])
+                g4 += (a @ self.dZ[:, j]) * (w @ QB)
+                g4 += sum(a[rows].sum() * ((w * QB) @ inc[:n]) for rows, jj, inc in dZ if jj == j)
                 if D[j] is not None:
-                    g4 += ZB[:, None] * np.einsum("nk,nkp->np", obj.base_moments.gradient(S[j]), D[j])
-        return np.stack((g1, g2, np.zeros((n, self.P)), g4 / nz.M_R))  # dJ3: see _segment
+                    ZB = a @ Z[:, j, :]
+                    g4 += (w * ZB) @ np.einsum("nk,nkp->np", obj.base_moments.gradient(S[j]), D[j])
+        out[3] = g4
+        return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
     def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray) -> np.ndarray:
         """dI_j/dTheta for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15):
