@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "E ellipses per agent in sequence through the base (Section 4.3)")
     opt.add_argument("--ellipses", type=_ellipses_count, metavar="E|auto",
                      help="ellipses per agent of --family ellipses (default 1); auto: the search "
-                     "of Section 4.3, E = 1, 2, ... until E + 1 is no better than E")
+                     "of Section 4.3, per agent: E_j + 1 in turn until no agent's is better than E_j")
     opt.add_argument("--harmonics", type=_positive_int, metavar="N",
                      help="harmonics of a built Fourier start curve (default 2; --family fourier)")
     opt.add_argument("--iterations", type=_positive_int, default=50, metavar="N",
@@ -352,9 +352,9 @@ def _optimize(args: argparse.Namespace) -> int:
             "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa,
             "wall_time_s": wall}
         if args.family == "ellipses":
-            result.summary["optimize"]["ellipses"] = count
+            result.summary["optimize"]["ellipses"] = list(count) if search else count
             result.summary["optimize"]["search"] = [
-                {"ellipses": e, "J_best": r.J_best, "iterations": len(r.history)} for e, r in tried]
+                {"ellipses": list(e), "J_best": r.J_best, "iterations": len(r.history)} for e, r in tried]
         write_json(result.summary, tmp / "summary.json")
         plot_trajectories(result, tmp / "trajectories.png")
         plot_queues(result, tmp / "queues.png")

@@ -28,8 +28,9 @@ common random numbers for nothing); with deterministic inflow every iteration us
 
 The family ``ellipses`` flies E_j ellipses per agent in sequence (Section 4.3) with the
 penalty M_C C_j (4.72)-(4.73) in J (its gradient comes with the IPA gradient);
-:func:`search_ellipses` is the search over E_j of Section 4.3: optimize with E ellipses per
-agent, then E + 1, and stop once E + 1 is no better than E. See ``docs/optimize.md``.
+:func:`search_ellipses` is the search over E_j of Section 4.3, per agent: give each agent one
+more ellipse in turn, keep it when J improves, stop once E_j + 1 is no better than E_j for
+every agent. See ``docs/optimize.md``.
 """
 
 from __future__ import annotations
@@ -185,21 +186,28 @@ def optimize(
 
 
 def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int = MAX_ELLIPSES,
-                    **options) -> tuple[list[tuple[int, OptimizeResult]], int]:
-    """The search over E_j of Section 4.3: for E = first, first + 1, ... optimize (``options``
-    go to :func:`optimize`) from start curves with E ellipses per agent (the same E for every
-    agent, :func:`starting_mission`), and stop once E is no better (best J not lower) than
-    E - 1, or at ``max_ellipses``. Returns every (E, result) tried and the index of the best."""
+                    **options) -> tuple[list[tuple[tuple[int, ...], OptimizeResult]], int]:
+    """The search over E_j of Section 4.3, per agent: optimize (``options`` go to
+    :func:`optimize`) from start curves with ``first`` ellipses for every agent
+    (:func:`starting_mission`), then, agent by agent, with one more ellipse for that agent (the
+    others at their best counts so far), keeping a count when it lowers the best J. It stops
+    when E_j + 1 is no better than E_j for every agent (or E_j is ``max_ellipses``). Returns
+    every (counts, result) tried, in order, and the index of the best."""
     if not 1 <= first <= max_ellipses:
         raise ValueError(f"ellipses: need 1 <= first <= max_ellipses, got {first}, {max_ellipses}")
-    tried: list[tuple[int, OptimizeResult]] = []
-    best = 0
-    for count in range(first, max_ellipses + 1):
-        tried.append((count, optimize(starting_mission(mission, "ellipses", ellipses=count), **options)))
-        if len(tried) > 1:
-            if not tried[-1][1].J_best < tried[best][1].J_best:
-                break
-            best = len(tried) - 1
+    counts = (first,) * mission.N
+    tried = [(counts, optimize(starting_mission(mission, "ellipses", ellipses=counts), **options))]
+    best, improved = 0, True
+    while improved:
+        improved = False
+        for j in range(mission.N):
+            counts = tried[best][0]
+            if counts[j] >= max_ellipses:
+                continue
+            more = counts[:j] + (counts[j] + 1,) + counts[j + 1:]
+            tried.append((more, optimize(starting_mission(mission, "ellipses", ellipses=more), **options)))
+            if tried[-1][1].J_best < tried[best][1].J_best:
+                best, improved = len(tried) - 1, True
     return tried, best
 
 
@@ -235,26 +243,28 @@ def _feasible(mission: MissionSpec, theta: np.ndarray, proposal: np.ndarray,
 
 
 def starting_mission(mission: MissionSpec, family: str, harmonics: int = 2,
-                     ellipses: int = 1) -> MissionSpec:
+                     ellipses: int | tuple[int, ...] = 1) -> MissionSpec:
     """The mission with every agent flying a curve of ``family``: agents that already fly one
-    keep it (an ellipse sequence only if it has ``ellipses`` ellipses); the others get a start
-    curve (:func:`start_curve`). Raises ValueError for an unknown family and
-    :class:`models.mission.MissionError` if no valid start curve fits."""
+    keep it (an ellipse sequence only if it has E_j ellipses: ``ellipses``, one count for
+    every agent or one per agent); the others get a start curve (:func:`start_curve`). Raises
+    ValueError for an unknown family and :class:`models.mission.MissionError` if no valid
+    start curve fits."""
     if family not in FAMILIES:
         raise ValueError(f"family: must be one of {', '.join(FAMILIES)}, got {family!r}")
     if harmonics < 1:
         raise ValueError(f"harmonics: must be >= 1, got {harmonics}")
-    if ellipses < 1:
-        raise ValueError(f"ellipses: must be >= 1, got {ellipses}")
+    counts = (ellipses,) * mission.N if isinstance(ellipses, int) else tuple(ellipses)
+    if len(counts) != mission.N or min(counts) < 1:
+        raise ValueError(f"ellipses: need one count >= 1 (or one per agent, {mission.N}), got {ellipses}")
     cls = {"ellipse": EllipseSpec, "fourier": FourierSpec, "ellipses": EllipseSequenceSpec}[family]
     groups = _target_groups(mission)
     agents = []
     for j, agent in enumerate(mission.agents):
         m = agent.motion
-        if isinstance(m, cls) and not (isinstance(m, EllipseSequenceSpec) and len(m.ellipses) != ellipses):
+        if isinstance(m, cls) and not (isinstance(m, EllipseSequenceSpec) and len(m.ellipses) != counts[j]):
             agents.append(agent)
         else:
-            agents.append(start_curve(mission, j, family, harmonics, groups[j], ellipses))
+            agents.append(start_curve(mission, j, family, harmonics, groups[j], counts[j]))
     return validate(dataclasses.replace(mission, agents=tuple(agents)))
 
 

@@ -275,12 +275,35 @@ def test_optimize_ellipses_lowers_J_and_search_stops_when_no_better():
     start = starting_mission(mission_from_dict({**SMALL, "horizon": 10.0}), "ellipses", ellipses=1)
     result = optimize(start, iterations=4, tol=0.0)
     assert result.J_best < result.J_start and "penalty" in result.history
-    tried, best = search_ellipses(mission_from_dict(SMALL), iterations=2, tol=0.0, max_ellipses=3)
+    second = {"deliver_rate": 20.0, "motion": {"kind": "waypoints", "points": [[5, 5], [2.0, 5.5]], "loop": True}}
+    mission = mission_from_dict({**SMALL, "agents": SMALL["agents"] + [second]})
+    tried, best = search_ellipses(mission, iterations=2, tol=0.0, max_ellipses=3)
     counts = [e for e, _ in tried]
-    assert counts == list(range(1, len(tried) + 1))
     J = [r.J_best for _, r in tried]
-    assert best == int(np.argmin(J[: best + 1])) and all(J[k] < J[k - 1] for k in range(1, best + 1))
-    assert len(tried) == 3 or J[-1] >= J[best]  # stopped: E + 1 no better than E
+    assert counts[0] == (1,) * mission.N
+    assert best == int(np.argmin(J))
+    for (e, r), (prev, _) in zip(tried[1:], tried):  # each trial: one agent gets one more ellipse
+        assert sum(e) == sum(counts[int(np.argmin(J[: counts.index(e)]))]) + 1
+        assert [len(a.motion.ellipses) for a in r.mission.agents] == list(e)
+    kept = counts[best]  # stopped: E_j + 1 no better than E_j for every agent
+    for j in range(mission.N):
+        more = kept[:j] + (kept[j] + 1,) + kept[j + 1:]
+        assert kept[j] == 3 or (more in counts and J[counts.index(more)] >= J[best])
+
+
+def test_cli_optimize_ellipses_auto_records_the_search(tmp_path, capsys):
+    path = tmp_path / "small.toml"
+    path.write_text(dump_toml(mission_from_dict(SMALL)), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "auto", "--iterations", "1",
+                 "--out", str(out)]) == 0
+    opt = json.loads((out / "summary.json").read_text())["optimize"]
+    trials = opt["search"]
+    assert trials[0]["ellipses"] == [1] and len(trials) >= 2
+    assert opt["ellipses"] == min(trials, key=lambda r: r["J_best"])["ellipses"]
+    replay = mission_from_dict(tomllib.loads((out / "optimized.toml").read_text()))
+    assert len(replay.agents[0].motion.ellipses) == opt["ellipses"][0]
+    capsys.readouterr()
 
 
 def test_cli_optimize_ellipses(tmp_path, capsys):
