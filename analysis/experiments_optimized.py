@@ -36,7 +36,7 @@ from analysis.experiments import (
 from analysis.plots import plot_convergence, plot_queues, plot_trajectories
 from analysis.report import markdown_table
 
-ITERATIONS = {"table-4.2": 30, "table-4.3": 10, "table-4.4": 25}
+ITERATIONS = {"table-4.2": 30, "table-4.3": 30, "table-4.4": 25}
 """Gradient iterations per row (full runs); ``EDMAS_OPT_ITERATIONS`` overrides them."""
 QUICK_ITERATIONS = 1
 QUICK_HORIZON = 5.0

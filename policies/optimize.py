@@ -18,9 +18,10 @@ quadrature of dJ3 along the curve much slower); then the step is halved (backtra
 other file check). If no fraction of the step is valid, Theta stays where it is and the run
 stops (``stopped = "no feasible step"``).
 
-Iterates move along the gradient whether or not J improved (J of one sample path is noisy with
-stochastic arrivals); the result is the *best evaluated iterate* (lowest J on its own sample
-path). Stopping rule: ``iterations`` evaluations, or the best J improved by less than ``tol``
+With deterministic inflow an iterate whose J is not below the best so far is rejected
+(``reject``): the next move starts from the best iterate again and all later steps are halved.
+With stochastic arrivals J of one sample path is noisy and iterates always move on. The
+result is the *best evaluated iterate* (lowest J on its own sample path). Stopping rule: ``iterations`` evaluations, or the best J improved by less than ``tol``
 (relative) over the last ``window`` iterations. With stochastic arrivals (Poisson or random
 piecewise-linear inflow) iteration ``l`` uses seed ``base_seed + l`` (a fresh sample path,
 common random numbers for nothing); with deterministic inflow every iteration uses
@@ -120,12 +121,15 @@ def optimize(
     exact: bool = True,
     min_axis: float = 1e-2,
     max_backtracks: int = 30,
+    reject: bool = True,
     progress: Callable[[dict], None] | None = None,
 ) -> OptimizeResult:
     """Minimize J over Theta by (4.38) from the curves ``mission`` flies (see the module
     docstring). ``step`` is nu_0 (first move = ``step`` times the space size), ``decay`` the
     iteration count at which the step has halved, ``seed`` the base seed (default: the
-    mission's, else 0). ``progress`` is called with each history row as it is recorded.
+    mission's, else 0), ``reject`` returns to the best iterate with half the step after an
+    iterate that did not improve J (deterministic inflow only). ``progress`` is called with
+    each history row as it is recorded.
     Raises ValueError if no agent flies a curve or a parameter is out of range."""
     if iterations < 1:
         raise ValueError(f"iterations: must be >= 1, got {iterations}")
@@ -141,21 +145,27 @@ def optimize(
     current = validate(mission)
     rows: list[dict] = []
     thetas: list[np.ndarray] = []
-    best = (math.inf, -1, current, theta)
+    best = (math.inf, -1, current, theta, None)
     stopped = "iterations"
+    scale = 1.0
     for l in range(iterations):
         run_seed = base_seed + l if stochastic else base_seed
         result, estimator = simulate_with_gradient(current, seed=run_seed, exact=exact)
         grad = estimator.gradient()
         s = result.summary
         norm = float(np.linalg.norm(grad))
-        nu = step / (1.0 + l / decay)
         row = {"iteration": l, "seed": run_seed, **{k: float(s[k]) for k in TERMS},
-               "grad_norm": norm, "nu": nu, "step": 0.0, "backtracks": 0, "penalty": float(s["penalty"])}
+               "grad_norm": norm, "nu": 0.0, "step": 0.0, "backtracks": 0, "penalty": float(s["penalty"])}
         rows.append(row)
         thetas.append(np.array(theta))
         if s["J"] < best[0]:
-            best = (float(s["J"]), l, current, theta)
+            best = (float(s["J"]), l, current, theta, grad)
+        elif reject and not stochastic:  # back to the best iterate, half the step from there
+            _, _, current, theta, grad = best
+            norm = float(np.linalg.norm(grad))
+            scale *= 0.5
+        nu = scale * step / (1.0 + l / decay)
+        row["nu"] = nu
         if l + 1 == iterations:
             _report(progress, row)
             break
@@ -181,7 +191,7 @@ def optimize(
         theta = new_theta
         _report(progress, row)
     history = pd.DataFrame(rows, columns=list(HISTORY_COLUMNS))
-    _, best_l, best_mission, best_theta = best
+    _, best_l, best_mission, best_theta, _ = best
     return OptimizeResult(best_mission, np.array(best_theta), history, best_l, stopped, thetas)
 
 

@@ -85,6 +85,23 @@ def test_optimizer_decreases_J_with_one_row_per_iteration(family):
     assert J.summary["J"] == result.J_best
 
 
+def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step():
+    start = starting_mission(small(), "ellipse")
+    result = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0)  # big constant steps overshoot
+    h, thetas, L = result.history, result.thetas, 10.0
+    J = h["J"].to_numpy()
+    rejected = [l for l in range(1, len(J)) if J[l] >= J[:l].min()]
+    assert rejected, "the test needs an overshoot"
+    for l in range(len(J) - 1):
+        before = sum(1 for r in rejected if r <= l)
+        assert h["nu"].iloc[l] == pytest.approx(0.3 * 0.5**before)
+        origin = int(np.argmin(J[: l + 1]))  # the best so far (the iterate itself if it improved)
+        moved = np.linalg.norm(thetas[l + 1] - thetas[origin])
+        assert moved == pytest.approx(h["step"].iloc[l]) and moved <= h["nu"].iloc[l] * L * (1 + 1e-12)
+    plain = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0, reject=False)
+    assert np.allclose(plain.history["nu"], 0.3, rtol=1e-6)  # without rejection the step never shrinks
+
+
 def test_projection_keeps_every_iterate_valid():
     # an ellipse touching the right wall, and a big first step: backtracking must act
     motion = EllipseSpec((8.0, 6.0), (1.9, 0.3), 0.0)
