@@ -19,7 +19,8 @@ other file check). If no fraction of the step is valid, Theta stays where it is 
 stops (``stopped = "no feasible step"``).
 
 With deterministic inflow an iterate whose J is not below the best so far is rejected
-(``reject``): the next move starts from the best iterate again and all later steps are halved.
+(``reject``): the next move starts from the best iterate again with half the step; an
+improving iterate doubles the step back (up to the schedule).
 With stochastic arrivals J of one sample path is noisy and iterates always move on. The
 result is the *best evaluated iterate* (lowest J on its own sample path). Stopping rule: ``iterations`` evaluations, or the best J improved by less than ``tol``
 (relative) over the last ``window`` iterations. With stochastic arrivals (Poisson or random
@@ -128,7 +129,8 @@ def optimize(
     docstring). ``step`` is nu_0 (first move = ``step`` times the space size), ``decay`` the
     iteration count at which the step has halved, ``seed`` the base seed (default: the
     mission's, else 0), ``reject`` returns to the best iterate with half the step after an
-    iterate that did not improve J (deterministic inflow only). ``progress`` is called with
+    iterate that did not improve J, and doubles it back after one that did (deterministic
+    inflow only). ``progress`` is called with
     each history row as it is recorded.
     Raises ValueError if no agent flies a curve or a parameter is out of range."""
     if iterations < 1:
@@ -159,6 +161,8 @@ def optimize(
         rows.append(row)
         thetas.append(np.array(theta))
         if s["J"] < best[0]:
+            if l > 0 and reject:  # an improving move: the step grows back (up to the schedule)
+                scale = min(1.0, 2.0 * scale)
             best = (float(s["J"]), l, current, theta, grad)
         elif reject and not stochastic:  # back to the best iterate, half the step from there
             _, _, current, theta, grad = best

@@ -85,16 +85,20 @@ def test_optimizer_decreases_J_with_one_row_per_iteration(family):
     assert J.summary["J"] == result.J_best
 
 
-def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step():
+def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step_and_an_improving_one_doubles_it():
     start = starting_mission(small(), "ellipse")
     result = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0)  # big constant steps overshoot
     h, thetas, L = result.history, result.thetas, 10.0
     J = h["J"].to_numpy()
     rejected = [l for l in range(1, len(J)) if J[l] >= J[:l].min()]
-    assert rejected, "the test needs an overshoot"
+    assert rejected and len(rejected) < len(J) - 1, "the test needs overshoots and improvements"
+    scale = 1.0
     for l in range(len(J) - 1):
-        before = sum(1 for r in rejected if r <= l)
-        assert h["nu"].iloc[l] == pytest.approx(0.3 * 0.5**before)
+        if l in rejected:
+            scale *= 0.5
+        elif l > 0:
+            scale = min(1.0, 2.0 * scale)
+        assert h["nu"].iloc[l] == pytest.approx(0.3 * scale)
         origin = int(np.argmin(J[: l + 1]))  # the best so far (the iterate itself if it improved)
         moved = np.linalg.norm(thetas[l + 1] - thetas[origin])
         assert moved == pytest.approx(h["step"].iloc[l]) and moved <= h["nu"].iloc[l] * L * (1 + 1e-12)
