@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--tol", type=_nonnegative_float, default=1e-3, metavar="X",
                      help="stop when the best J improved by less than X (relative) over the "
                      "last 10 iterations (default 1e-3; 0: never)")
+    opt.add_argument("--reject", action="store_true",
+                     help="step control (deterministic inflow): after an iterate that does not lower "
+                     "the best J, restart from the best with half the step; an improving one doubles it back")
     opt.add_argument("--ipa", choices=IPA_FORMS, default="exact",
                      help="exact ds/dTheta (default) or the thesis's form (A.31)")
     opt.add_argument("--seed", type=_nonnegative_int, metavar="S",
@@ -330,7 +333,7 @@ def _optimize(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     with _staged(args.out) as tmp:
-        options = dict(iterations=args.iterations, step=args.step, tol=args.tol, seed=seed,
+        options = dict(iterations=args.iterations, step=args.step, tol=args.tol, seed=seed, reject=args.reject,
                        exact=args.ipa == "exact", progress=progress)
         tried: list = []
         if search:

@@ -18,8 +18,9 @@ quadrature of dJ3 along the curve much slower); then the step is halved (backtra
 other file check). If no fraction of the step is valid, Theta stays where it is and the run
 stops (``stopped = "no feasible step"``).
 
-With deterministic inflow an iterate whose J is not below the best so far is rejected
-(``reject``): the next move starts from the best iterate again with half the step; an
+By default iterates move along the gradient whether or not J improved, as (4.38) does. With
+``reject`` (deterministic inflow only) an iterate whose J is not below the best so far is
+rejected: the next move starts from the best iterate again with half the step, and an
 improving iterate doubles the step back (up to the schedule).
 With stochastic arrivals J of one sample path is noisy and iterates always move on. The
 result is the *best evaluated iterate* (lowest J on its own sample path). Stopping rule: ``iterations`` evaluations, or the best J improved by less than ``tol``
@@ -122,7 +123,7 @@ def optimize(
     exact: bool = True,
     min_axis: float = 1e-2,
     max_backtracks: int = 30,
-    reject: bool = True,
+    reject: bool = False,
     progress: Callable[[dict], None] | None = None,
 ) -> OptimizeResult:
     """Minimize J over Theta by (4.38) from the curves ``mission`` flies (see the module
@@ -161,7 +162,7 @@ def optimize(
         rows.append(row)
         thetas.append(np.array(theta))
         if s["J"] < best[0]:
-            if l > 0 and reject:  # an improving move: the step grows back (up to the schedule)
+            if l > 0 and reject and not stochastic:  # an improving move: the step grows back
                 scale = min(1.0, 2.0 * scale)
             best = (float(s["J"]), l, current, theta, grad)
         elif reject and not stochastic:  # back to the best iterate, half the step from there

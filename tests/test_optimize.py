@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from analysis.cli import main
@@ -87,7 +88,7 @@ def test_optimizer_decreases_J_with_one_row_per_iteration(family):
 
 def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step_and_an_improving_one_doubles_it():
     start = starting_mission(small(), "ellipse")
-    result = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0)  # big constant steps overshoot
+    result = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0, reject=True)  # big steps overshoot
     h, thetas, L = result.history, result.thetas, 10.0
     J = h["J"].to_numpy()
     rejected = [l for l in range(1, len(J)) if J[l] >= J[:l].min()]
@@ -102,8 +103,8 @@ def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step_and_an_imp
         origin = int(np.argmin(J[: l + 1]))  # the best so far (the iterate itself if it improved)
         moved = np.linalg.norm(thetas[l + 1] - thetas[origin])
         assert moved == pytest.approx(h["step"].iloc[l]) and moved <= h["nu"].iloc[l] * L * (1 + 1e-12)
-    plain = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0, reject=False)
-    assert np.allclose(plain.history["nu"], 0.3, rtol=1e-6)  # without rejection the step never shrinks
+    plain = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0)  # the default: (4.38) as it is
+    assert np.allclose(plain.history["nu"], 0.3, rtol=1e-6)
 
 
 def test_projection_keeps_every_iterate_valid():
@@ -148,6 +149,22 @@ def test_optimize_refuses_a_mission_without_curves():
 
 
 # ------------------------------------------------------------------------------- the CLI
+
+
+def test_optimize_cli_reject_matches_the_api(tmp_path, capsys):
+    mission = tmp_path / "small.toml"
+    mission.write_text(TOML)
+    out = tmp_path / "opt"
+    args = ["optimize", str(mission), "--family", "ellipse", "--iterations", "8", "--step", "0.3", "--tol", "0"]
+    assert main(args + ["--reject", "--out", str(out)]) == 0
+    got = pd.read_csv(out / "history.csv")
+    want = optimize(starting_mission(load_mission(mission), "ellipse"), iterations=8, step=0.3, tol=0.0,
+                    reject=True, seed=3)
+    np.testing.assert_allclose(got["J"], want.history["J"], rtol=1e-12)
+    np.testing.assert_allclose(got["nu"], want.history["nu"], rtol=1e-12)
+    schedule = 0.3 / (1.0 + np.arange(len(got)) / 10.0)
+    assert (got["nu"] < schedule - 1e-12).any()  # the flag acted: some iterate was rejected
+    capsys.readouterr()
 
 
 def test_optimize_cli_writes_a_mission_that_simulate_replays(tmp_path, capsys):
