@@ -120,6 +120,7 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
             "replans_2opt_2step": runs["crh_2opt_2step"].summary["replans"],
             "replans_2opt_3step": runs["crh_2opt_3step"].summary["replans"],
             "mission_time_2opt_2step": runs["crh_2opt_2step"].summary["mission_time"],
+            "cycles_broken": sum(run.summary["cycles_broken"] for run in runs.values()),
             "wall_time_s": wall,
             "thesis_optimal": thesis[0], "thesis_crh_2step": thesis[1],
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
@@ -194,11 +195,13 @@ of {len(euc)}; best of the original and refined columns: {combined.mean():.2f}%)
 instances where it beats the original minimum error: {int((refined < ours - 1e-9).sum())} of
 {len(euc)}. It does not win everywhere: the CRH maximizes the reward, sum of (1 - t_i / D), i.e.
 it minimizes the sum of collection times (a latency objective), and a shorter estimated tour
-is not always a better latency estimate. Runs whose 2-step refined controller chattered (more
-than 10 times the decisions of the plain 3-step run; it bounces between two equidistant targets
-at the multiple-immediate-target events until it breaks out, a long `mission_time_2opt_2step`):
-{", ".join(chatter) or "none"}; their tour order stays a closed tour, so the length is still
-reported.
+is not always a better latency estimate. With the refined reward-to-go, event-driven
+re-solving can close a loop (the agent bounces between two equidistant targets at the
+multiple-immediate-target events and comes back to where it was): the controller then holds
+its headings for H_k (docs/mrcp.md, "Cycles"). `cycles_broken` counts those decisions over
+the row's eight runs (in all: {int(euc["cycles_broken"].sum())}). Runs whose 2-step refined
+controller still made more than 10 times the decisions of the plain 3-step run:
+{", ".join(chatter) or "none"}.
 Wall time of the whole table: {wall:.1f} s.
 
 {markdown_table(table)}

@@ -19,6 +19,7 @@ time-driven variant). Reconstruction choices are listed in ``docs/mrcp.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -282,6 +283,8 @@ class Crh:
         self.planner = Planner(self.params)
         self.replans = 0
         self.decisions: list[Decision] = []
+        self.cycles_broken = 0
+        self._since_change: tuple[int, list[tuple[float, np.ndarray]]] = (-1, [])  # open count, (t, positions)
 
     def attach(self, system: MrcpSystem, sim: Simulation) -> None:
         self.system, self.sim = system, sim
@@ -304,6 +307,12 @@ class Crh:
             self._idle(view)
             return None
         P = view.positions()
+        if self._cycling(decision, np.array(P, float)):
+            # the agents are back where an earlier decision with the same open targets left
+            # them: the multiple-immediate-target events would repeat the loop, so the
+            # headings are held for H_k (see docs/mrcp.md, "Cycles")
+            decision = dataclasses.replace(decision, h=decision.H)
+            self.cycles_broken += 1
         for j, l in zip(decision.agents, decision.targets):
             e = self.planner.Y[l] - P[j]
             system.set_heading(j, math.atan2(e[1], e[0]))
@@ -318,6 +327,21 @@ class Crh:
             system.set_alarm(t + decision.H + late, "horizon")
         self.decisions.append(decision)
         return decision
+
+    def _cycling(self, decision: Decision, P: np.ndarray) -> bool:
+        """True if the agents stand where an earlier decision (at an earlier time: decisions at
+        one instant are not a loop) since the last change of the open targets stood them (to
+        1e-9 of the space), i.e. event-driven re-solving has closed a loop."""
+        if self.params.replan == "time":
+            return False
+        count, seen = self._since_change
+        if count != decision.open:
+            self._since_change = (decision.open, [(decision.time, P)])
+            return False
+        tol = 1e-9 * self.planner.scale
+        looped = any(t < decision.time and q.shape == P.shape and np.abs(q - P).max() <= tol for t, q in seen)
+        seen.append((decision.time, P))
+        return looped
 
     def _idle(self, view: MrcpView) -> None:
         """No known target: limited-range agents search the nearest unsensed cell, the others

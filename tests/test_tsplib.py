@@ -83,3 +83,15 @@ def test_table_2_1_tours_are_closed_tours_through_every_city(name):
         tour, run = crh_tour(instance, lookahead, sensing)
         assert is_closed_tour(tour, instance.dimension), (lookahead, sensing)
         assert run.summary["complete"] and run.summary["event_counts"]["home"] == 1
+
+
+def test_a_closed_loop_of_decisions_is_broken():
+    # rat99, 2-opt-refined 2-step CRH: re-solving at multiple-immediate-target events used to
+    # bounce between two targets and return to the same point every two decisions (8881
+    # decisions, mission time 23222); holding the headings for H_k there ends the loop
+    instance = read_tsp(FOLDER / "rat99.tsp")
+    tour, run = crh_tour(instance, 2, refine="2opt")
+    assert is_closed_tour(tour, instance.dimension)
+    assert run.summary["cycles_broken"] >= 1
+    assert run.summary["replans"] < 3 * instance.dimension
+    assert run.summary["mission_time"] < 1.5 * 1211  # TSPLIB's optimum of rat99 (no .opt.tour given)
