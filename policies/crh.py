@@ -12,7 +12,9 @@ scored (the better reward-to-go estimate the thesis suggests in 5.1.1).
 
 The chosen headings are held for the action horizon h_k (2.22): until the first
 multiple-immediate-target event, or H_k, or an earlier event (a collection, a new or newly
-sensed target, a failure), which all trigger a new decision. With ``replan = "time"`` the
+sensed target, a failure), which all trigger a new decision; a decision that finds the agents
+back where an earlier one with the same open targets stood them holds its headings for H_k
+instead (a loop of events, ``cycles_broken``). With ``replan = "time"`` the
 controller instead re-solves every ``period`` time units and at no other event (the
 time-driven variant). Reconstruction choices are listed in ``docs/mrcp.md``.
 """
