@@ -291,30 +291,31 @@ def test_optimize_ellipses_lowers_J_and_search_stops_when_no_better():
         assert kept[j] == 3 or (more in counts and J[counts.index(more)] >= J[best])
 
 
-def test_cli_optimize_ellipses_auto_records_the_search(tmp_path, capsys):
+def _optimize_small(tmp_path, ellipses: str, iterations: str):
+    """`edmas optimize` of SMALL with --family ellipses: the mission file, summary.json and
+    the optimized mission it writes."""
     path = tmp_path / "small.toml"
     path.write_text(dump_toml(mission_from_dict(SMALL)), encoding="utf-8")
     out = tmp_path / "out"
-    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "auto", "--iterations", "1",
+    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", ellipses, "--iterations", iterations,
                  "--out", str(out)]) == 0
-    opt = json.loads((out / "summary.json").read_text())["optimize"]
+    summary = json.loads((out / "summary.json").read_text())
+    return path, summary, mission_from_dict(tomllib.loads((out / "optimized.toml").read_text()))
+
+
+def test_cli_optimize_ellipses_auto_records_the_search(tmp_path, capsys):
+    _, summary, replay = _optimize_small(tmp_path, "auto", "1")
+    opt = summary["optimize"]
     trials = opt["search"]
     assert trials[0]["ellipses"] == [1] and len(trials) >= 2
     assert opt["ellipses"] == min(trials, key=lambda r: r["J_best"])["ellipses"]
-    replay = mission_from_dict(tomllib.loads((out / "optimized.toml").read_text()))
     assert len(replay.agents[0].motion.ellipses) == opt["ellipses"][0]
     capsys.readouterr()
 
 
 def test_cli_optimize_ellipses(tmp_path, capsys):
-    path = tmp_path / "small.toml"
-    path.write_text(dump_toml(mission_from_dict(SMALL)), encoding="utf-8")
-    out = tmp_path / "out"
-    assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "2", "--iterations", "2",
-                 "--out", str(out)]) == 0
-    summary = json.loads((out / "summary.json").read_text())
+    path, summary, replay = _optimize_small(tmp_path, "2", "2")
     assert summary["optimize"]["ellipses"] == 2 and "penalty" in summary
-    replay = mission_from_dict(tomllib.loads((out / "optimized.toml").read_text()))
     assert len(replay.agents[0].motion.ellipses) == 2
     capsys.readouterr()
     assert main(["optimize", str(path), "--family", "ellipses", "--ellipses", "0", "--out", str(tmp_path / "x")]) == 2
