@@ -446,20 +446,20 @@ class FourierCurve(CurveShape):
         )
 
     def _gradient(self, rho, tangent: bool) -> np.ndarray:
+        """Columns a, b, phase_x, phase_y (the order of :attr:`parameters`); x depends on the
+        a's and phase_x's only, y on the b's and phase_y's."""
         ax, ay = self._args(rho)
-        kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+        na, nb = self.a.size, self.b.size
+        out = np.zeros(ax.shape[:-1] + (2, 2 * (na + nb)))
+        sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
         if tangent:  # d/dTheta of sum a_n k_n cos(k_n rho + phase_n)
-            da_x, da_y = kx * np.cos(ax), ky * np.cos(ay)
-            dp_x, dp_y = -self.a * kx * np.sin(ax), -self.b * ky * np.sin(ay)
+            kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+            out[..., 0, :na], out[..., 0, na + nb:2 * na + nb] = kx * cx, -(self.a * kx) * sx
+            out[..., 1, na:na + nb], out[..., 1, 2 * na + nb:] = ky * cy, -(self.b * ky) * sy
         else:  # d/dTheta of a_0 + sum a_n sin(...), with a_0 from (4.75)
-            da_x, da_y = np.sin(ax) - np.sin(self.phx), np.sin(ay) - np.sin(self.phy)
-            dp_x = self.a * (np.cos(ax) - np.cos(self.phx))
-            dp_y = self.b * (np.cos(ay) - np.cos(self.phy))
-        shape = da_x.shape[:-1]
-        zx, zy = np.zeros(shape + (self.b.size,)), np.zeros(shape + (self.a.size,))
-        gx = np.concatenate((da_x, zx, dp_x, zx), axis=-1)
-        gy = np.concatenate((zy, da_y, zy, dp_y), axis=-1)
-        return np.stack((gx, gy), axis=-2)
+            out[..., 0, :na], out[..., 0, na + nb:2 * na + nb] = sx - np.sin(self.phx), self.a * (cx - np.cos(self.phx))
+            out[..., 1, na:na + nb], out[..., 1, 2 * na + nb:] = sy - np.sin(self.phy), self.b * (cy - np.cos(self.phy))
+        return out
 
     def point_gradient(self, rho):
         return self._gradient(rho, tangent=False)
