@@ -193,9 +193,9 @@ these three as `min_error_pct` is over the unrefined three: mean **{refined.mean
 (goal: under 12%; at or under the thesis's minimum error: {int((refined <= theirs + 1e-9).sum())}
 of {len(euc)}; best of the original and refined columns: {combined.mean():.2f}%);
 instances where it beats the original minimum error: {int((refined < ours - 1e-9).sum())} of
-{len(euc)}. It does not win everywhere: the CRH maximizes the reward, sum of (1 - t_i / D), i.e.
-it minimizes the sum of collection times (a latency objective), and a shorter estimated tour
-is not always a better latency estimate. With the refined reward-to-go, event-driven
+{len(euc)}. The refinement does not bring every instance to the thesis's figure: the CRH
+maximizes the reward, sum of (1 - t_i / D), i.e. it minimizes the sum of collection times (a
+latency objective), and a shorter estimated tour is not always a better latency estimate. With the refined reward-to-go, event-driven
 re-solving can close a loop (the agent bounces between two equidistant targets at the
 multiple-immediate-target events and comes back to where it was): the controller then holds
 its headings for H_k (docs/mrcp.md, "Cycles"). `cycles_broken` counts those decisions over

@@ -55,12 +55,14 @@ def test_p31_optimize_stops_on_zero_gradient_without_moving() -> None:
 
 
 @settings(max_examples=12, deadline=None)
-@given(st.floats(4.0, 6.0), st.floats(4.0, 6.0), st.floats(0.3, 1.7), st.floats(0.3, 1.7),
+@given(st.floats(4.5, 5.5), st.floats(4.5, 5.5), st.floats(0.3, 2.0), st.floats(0.3, 2.0),
        st.floats(0.0, np.pi))
 def test_any_ellipse_inside_the_circle_stalls_p31_but_not_p32(A, B, a, b, phi) -> None:
-    # every point is within sqrt(2) + 1.7 < 3 - 0.2 of the centre: no target range is reached
+    # every point is within sqrt(0.5) + 2.0 < 3 - 0.2 of the centre (5, 5): no target range
+    # (radius 0.2 on the circle of radius 3) is reached
     theta = np.array([A, B, a, b, phi])
-    _, p31 = simulate_with_gradient(case1("P3.1", theta))
+    run, p31 = simulate_with_gradient(case1("P3.1", theta))
+    assert target_events(run) == 0
     _, p32 = simulate_with_gradient(case1("P3.2", theta))
     assert not np.any(p31.gradient())
     assert np.linalg.norm(p32.gradient()) > 0.0
