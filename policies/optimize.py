@@ -24,8 +24,8 @@ rejected: the next move starts from the best iterate again with half the step, a
 improving iterate doubles the step back (up to the schedule). With stochastic arrivals J of
 one sample path is noisy and iterates always move on. The result is the *best evaluated
 iterate* (lowest J on its own sample path). Stopping rule: ``iterations`` evaluations, or the
-best J improved by less than ``tol``
-(relative) over the last ``window`` iterations. With stochastic arrivals (Poisson or random
+best J improved by less than ``tol`` (relative) over the last ``window`` iterations. With
+stochastic arrivals (Poisson or random
 piecewise-linear inflow) iteration ``l`` uses seed ``base_seed + l`` (a fresh sample path,
 common random numbers for nothing); with deterministic inflow every iteration uses
 ``base_seed``.
