@@ -37,16 +37,20 @@ def _edges(a: float, b: float, max_panel: float, levels: Levels) -> np.ndarray:
     """Panel edges on [a, b]: uniform panels no longer than ``max_panel``, the two end panels
     refined geometrically (ratio 0.15, ``levels`` times) towards a and b."""
     la, lb = (levels, levels) if isinstance(levels, int) else levels
-    panels = max(2, int(np.ceil((b - a) / max_panel)))
-    uniform = np.linspace(a, b, panels + 1)
+    uniform = np.linspace(a, b, _panels(a, b, max_panel) + 1)
     h0, h1 = uniform[1] - a, b - uniform[-2]
     ga, gb = GRADING_RATIO ** np.arange(1, la + 1), GRADING_RATIO ** np.arange(1, lb + 1)
     return np.concatenate(([a], a + h0 * ga[::-1], uniform[1:-1], b - h1 * gb, [b]))
 
 
+def _panels(a: float, b: float, max_panel: float) -> int:
+    """The number of uniform panels of :func:`_edges` on [a, b] (at least 2)."""
+    return max(2, int(np.ceil((b - a) / max_panel)))
+
+
 def levels_to_reach(scale: float, a: float, b: float, max_panel: float) -> int:
     """The fewest grading levels whose smallest panel at an end of [a, b] is below ``scale``."""
-    h = (b - a) / max(2, int(np.ceil((b - a) / max_panel)))
+    h = (b - a) / _panels(a, b, max_panel)
     if not scale < h:
         return 0
     return int(np.ceil(np.log(scale / h) / np.log(GRADING_RATIO)))
@@ -247,9 +251,7 @@ def running_adaptive(
             break
         finer = np.unique(np.concatenate((edges, 0.5 * (edges[:-1] + edges[1:])[bad])))
         vals, edges = _refill(edges, vals, finer, f, order), finer
-    x, _ = _reference(order)
-    t = (0.5 * (edges0[1:] + edges0[:-1])[:, None] + 0.5 * np.diff(edges0)[:, None] * x).ravel()
-    return CellTable(vals, edges, order)(np.append(t, b))
+    return CellTable(vals, edges, order)(np.append(nodes(a, b, max_panel, order, levels)[0], b))
 
 
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
