@@ -1,5 +1,6 @@
 """IPA against central finite differences on the 50 random pairs of tests/test_ipa.py:
-share of coordinates within 1e-3, median and worst error, for the exact and thesis forms.
+share of coordinates within 1e-3 (in all and per trajectory family), median and worst error,
+for the exact and thesis forms.
 
     python benchmarks/ipa_accuracy.py [--close-pass C]       (about 1-2 minutes)
 
@@ -20,6 +21,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 import policies.ipa as ipa  # noqa: E402
 from policies.ipa import simulate_with_gradient  # noqa: E402
+from policies.trajectories import agent_theta  # noqa: E402
 from test_ipa import _finite_differences, _pairs, _relative  # noqa: E402
 
 
@@ -27,14 +29,19 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--close-pass", type=float, default=ipa.CLOSE_PASS)
     ipa.CLOSE_PASS = parser.parse_args(argv).close_pass
-    exact, thesis = [], []
+    exact, thesis, family = [], [], []
     for mission in _pairs():
         fd = _finite_differences(mission)
         exact.append(_relative(simulate_with_gradient(mission)[1].gradient(), fd))
         thesis.append(_relative(simulate_with_gradient(mission, exact=False)[1].gradient(), fd))
+        family += [a.motion.kind for a in mission.agents for _ in agent_theta(a)]
+    family = np.array(family)
     for name, errors in (("exact", np.concatenate(exact)), ("thesis (A.31)", np.concatenate(thesis))):
         print(f"{name:14s} {errors.size} coordinates: {np.mean(errors <= 1e-3):.1%} within 1e-3, "
               f"median {np.median(errors):.2e}, worst {errors.max():.2e}")
+        for kind in sorted(set(family)):
+            part = errors[family == kind]
+            print(f"  {kind:12s} {part.size} coordinates: {np.mean(part <= 1e-3):.1%} within 1e-3")
     return 0
 
 
