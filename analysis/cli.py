@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     crh.add_argument("--refine", choices=("none", "2opt"),
                      help="reward-to-go tours: greedy (none, default) or improved by 2-opt "
                      "(thesis 5.1.1)")
+    crh.add_argument("--active", choices=("lemma", "exact"),
+                     help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
+                     "exactly by their definition (2.19)")
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
@@ -169,7 +172,7 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 # --- commands -----------------------------------------------------------------------------------
 
 
-CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period", "refine")
+CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period", "refine", "active")
 
 
 def _simulate(args: argparse.Namespace) -> int:

@@ -2,7 +2,7 @@
 
 At each decision time t_k the controller solves P_k (2.7) over the finite joint heading set V_k
 (2.33)-(2.34): every working agent heads to the crossing point C_{l,j} (2.22) of one of its
-active targets (2.19), found by Lemma 2.1; joint controls that send two agents to the same
+active targets (2.19), found by Lemma 2.1 (or, with ``active = "exact"``, by (2.19) itself); joint controls that send two agents to the same
 active target are skipped (Section 2.9). A control is scored by its immediate reward J_I (2.15)
 plus the reward-to-go: the aggregate J_A (2.29) of each agent's greedy travel-cost tour
 (2.25)-(2.28) over its relative-proximity partition (2.24), after ``lookahead`` levels of the
@@ -34,6 +34,7 @@ from models.mrcp import MrcpSystem, MrcpView
 from models.mrcp_spec import discount
 from policies.crh_terms import (
     active_targets,
+    arc_targets,
     crossing_points,
     distances,
     multiple_immediate_target_time,
@@ -45,6 +46,7 @@ from policies.crh_terms import (
 
 REPLAN_MODES = ("event", "time")
 REFINE_MODES = ("none", "2opt")
+ACTIVE_SETS = {"lemma": active_targets, "exact": arc_targets}
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
                             "multiple-immediate-target", "horizon"})
 
@@ -54,7 +56,9 @@ class CrhParams:
     """``lookahead`` K of Algorithm 2; ``gamma`` and ``neighbours`` (K nearest targets) of the
     sparsity factor (2.17); ``delta`` (Delta) and ``b`` of the relative proximity (2.9)-(2.11);
     ``replan`` "event" (default) or "time" with its ``period``; ``refine`` "none" (the greedy
-    tours (2.25)-(2.27)) or "2opt" (those tours improved by 2-opt, thesis 5.1.1)."""
+    tours (2.25)-(2.27)) or "2opt" (those tours improved by 2-opt, thesis 5.1.1); ``active``
+    "lemma" (the active sets by Lemma 2.1 (2.23), as the thesis) or "exact" (by their
+    definition (2.19), the lower envelope of the travel costs on F_j)."""
 
     lookahead: int = 1
     gamma: float = 0.0
@@ -64,6 +68,7 @@ class CrhParams:
     replan: str = "event"
     period: float | None = None
     refine: str = "none"
+    active: str = "lemma"
 
     def __post_init__(self) -> None:
         if self.lookahead < 1:
@@ -76,6 +81,8 @@ class CrhParams:
             raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
         if self.refine not in REFINE_MODES:
             raise ValueError(f"refine: must be one of {REFINE_MODES}, got {self.refine!r}")
+        if self.active not in ACTIVE_SETS:
+            raise ValueError(f"active: must be one of {tuple(ACTIVE_SETS)}, got {self.active!r}")
         if self.replan == "time" and not (self.period is not None and self.period > 0):
             raise ValueError(f"period: the time-driven controller needs a period > 0, "
                              f"got {self.period}")
@@ -211,7 +218,8 @@ class Planner:
         from each agent's active targets (2.33); controls sending two agents to the same target
         are skipped unless no other control exists."""
         Y, rho, zeta = self.Y[open_idx], self.rho[open_idx], self.zeta[open_idx]
-        per_agent = [open_idx[active_targets(P[j], self.V[j] * H, Y, rho, zeta)]
+        active = ACTIVE_SETS[self.p.active]
+        per_agent = [open_idx[active(P[j], self.V[j] * H, Y, rho, zeta)]
                      for j in self.working]
         if any(a.size == 0 for a in per_agent):  # only by rounding: the circle always has one
             raise RuntimeError(f"CRH: an agent has no active target at H_k = {H!r}")

@@ -7,7 +7,11 @@ sparsity factors (m,). Distances are Euclidean (the Euclidean topology of Sectio
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
+
+from des.roots import trig_coefficients, trig_roots
 
 
 def distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -59,6 +63,46 @@ def active_targets(x: np.ndarray, radius: float, Y: np.ndarray, rho: np.ndarray,
     eta = travel_cost(C, Y, rho, zeta)
     own = np.diagonal(eta)
     return own <= eta.min(axis=1) + rtol * np.maximum(np.abs(own), 1.0)
+
+
+def arc_targets(x: np.ndarray, radius: float, Y: np.ndarray, rho: np.ndarray, zeta: np.ndarray,
+                rtol: float = 1e-12) -> np.ndarray:
+    """The active target set S_j by its definition (2.19): the targets of least travel cost
+    (2.18) on some arc of the circle F_j (2.14), from the lower envelope of the eta_i around it.
+    Returns a boolean mask over the targets (ties on an arc, such as coincident targets, count
+    as active with relative tolerance ``rtol``, as in :func:`active_targets`).
+
+    Lemma 2.1 (2.23) only finds part of this set (see docs/mrcp.md); here the envelope is exact.
+    On the circle x + R (cos u, sin u), d_i^2 is a first-degree trigonometric polynomial in u, so
+    eta_i = eta_l, i.e. p - q = Delta with p = d_i / rho_i, q = d_l / rho_l, Delta = zeta_l -
+    zeta_i, implies (p^2 - q^2 - Delta^2)^2 = 4 Delta^2 q^2 (p^2 - q^2 = 0 when Delta = 0), a
+    trigonometric polynomial of degree 2 (1): its roots contain every angle where two eta
+    cross. Between consecutive such angles the order of the eta is fixed, so the least one at
+    each midpoint names every arc. Only targets whose least eta on the circle (at distance
+    |d_i - R|) is below the smallest largest one (at d_i + R) can be least anywhere."""
+    d0 = np.hypot(*(Y - x).T)
+    low, high = np.abs(d0 - radius) / rho + zeta, (d0 + radius) / rho + zeta
+    cand = np.flatnonzero(low <= high.min() * (1.0 + 1e-12))
+    mask = np.zeros(len(Y), bool)
+    if cand.size == 1:
+        mask[cand] = True
+        return mask
+    u = 2.0 * np.pi * np.arange(5) / 5  # a degree-2 trigonometric polynomial is fixed by 5 samples
+    circle = x + radius * np.stack((np.cos(u), np.sin(u)), 1)
+    p2 = distances(circle, Y[cand]) ** 2 / rho[cand] ** 2  # (5, c)
+    angles = [np.zeros(1)]
+    for a, b in itertools.combinations(range(cand.size), 2):
+        delta = zeta[cand[b]] - zeta[cand[a]]
+        h = p2[:, a] - p2[:, b] - delta * delta
+        g = h if delta == 0.0 else h * h - 4.0 * delta * delta * p2[:, b]
+        angles.append(trig_roots(trig_coefficients(g)))
+    cuts = np.unique(np.concatenate(angles))
+    mids = 0.5 * (cuts + np.append(cuts[1:], cuts[0] + 2.0 * np.pi))
+    points = x + radius * np.stack((np.cos(mids), np.sin(mids)), 1)
+    eta = travel_cost(points, Y[cand], rho[cand], zeta[cand])
+    least = eta.min(axis=1, keepdims=True)
+    mask[cand[np.any(eta <= least + rtol * np.maximum(np.abs(least), 1.0), axis=0)]] = True
+    return mask
 
 
 def relative_proximity(delta: np.ndarray, Delta: float) -> np.ndarray:

@@ -24,6 +24,17 @@ def test_simulate_mrcp_writes_the_summary(tmp_path, capsys):
     assert (out / "events.csv").is_file() and (out / "trajectories.png").is_file()
 
 
+def test_exact_active_sets_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "exact"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--active", "exact"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["params"] == {"active": "exact"}
+    assert summary["collected"] == len(summary["tours"][0]) + sum(len(t) for t in summary["tours"][1:])
+    assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "o"), "--policy", "crh-original",
+                 "--active", "exact"]) == 2
+    assert "--active: does not apply to the original CRH" in capsys.readouterr().err
+
+
 def test_time_driven_crh_from_the_command_line(tmp_path):
     out = tmp_path / "t"
     assert main(["simulate", str(EXAMPLE), "--out", str(out), "--replan", "time",

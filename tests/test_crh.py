@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from models.mrcp import MrcpSystem, MrcpView, run_mrcp
 from models.mrcp_spec import MrcpMissionSpec, RewardAgentSpec, RewardTargetSpec, discount
@@ -15,6 +17,7 @@ from policies import make_policy
 from policies.crh import Crh, CrhParams, Planner
 from policies.crh_terms import (
     active_targets,
+    arc_targets,
     multiple_immediate_target_time,
     partition,
     planning_horizon,
@@ -108,6 +111,43 @@ def test_lemma_2_1_only_if_half_fails_on_a_counterexample():
     H = planning_horizon(x[None], np.ones(1), Y, np.zeros(3))
     assert sampled_active(x, H, Y, rho, zeta) == {0, 1, 2}
     assert np.flatnonzero(active_targets(x, H, Y, rho, zeta)).tolist() == [1, 2]
+    assert np.flatnonzero(arc_targets(x, H, Y, rho, zeta)).tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("equal", [True, False])
+def test_exact_active_sets_equal_dense_sampling_of_the_circle(equal):
+    """The exact construction of (2.19) (``active = "exact"``, the lower envelope of the eta_i
+    on F_j) finds the set dense sampling does, on the random instances where (2.23) falls short
+    in about 1 case in 6 (counted here, so the comparison is not vacuous)."""
+    rng = np.random.default_rng(11 if equal else 12)
+    lemma_short = 0
+    for _ in range(150):
+        x, H, Y, rho, zeta = random_circle(rng, equal)
+        sampled = sampled_active(x, H, Y, rho, zeta)
+        assert set(np.flatnonzero(arc_targets(x, H, Y, rho, zeta)).tolist()) == sampled
+        lemma_short += set(np.flatnonzero(active_targets(x, H, Y, rho, zeta)).tolist()) != sampled
+    assert lemma_short >= 10
+
+
+coordinate = st.floats(0.0, 100.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(coordinate, coordinate, st.floats(0.05, 1.0), st.floats(0.0, 50.0)),
+                min_size=1, max_size=8),
+       st.tuples(coordinate, coordinate), st.floats(0.01, 1.0))
+def test_exact_active_set_holds_every_sampled_target_and_lemma_target(targets, x, fraction):
+    """Property: the exact set holds the target of least eta at every sampled point of F_j
+    (sampling can miss a narrow arc, never add one) and every target passing (2.23). F_j has
+    no target inside (its radius is a fraction of the nearest distance, as H_k (2.12) makes it)."""
+    Y = np.array([t[:2] for t in targets])
+    rho, zeta = np.array([t[2] for t in targets]), np.array([t[3] for t in targets])
+    x = np.array(x)
+    radius = fraction * float(np.hypot(*(Y - x).T).min())
+    assume(radius > 1e-6)
+    exact = set(np.flatnonzero(arc_targets(x, radius, Y, rho, zeta)).tolist())
+    assert exact and sampled_active(x, radius, Y, rho, zeta) <= exact
+    assert set(np.flatnonzero(active_targets(x, radius, Y, rho, zeta)).tolist()) <= exact
 
 
 # --------------------------------------------------------------------------- exhaustive
