@@ -334,19 +334,19 @@ class Ellipse(CurveShape):
 
     parameters = ("A", "B", "a", "b", "phi")
 
-    def _local_gradient(self, c: np.ndarray, s: np.ndarray, local: np.ndarray) -> np.ndarray:
+    def _local_gradient(self, c: np.ndarray, s: np.ndarray, local: np.ndarray | None) -> np.ndarray:
         """Columns [d/dA, d/dB, d/da, d/db, d/dphi] given the a- and b-parts of the local
-        vector (c, s) and the full local vector (for the rotation derivative)."""
-        R, dR = self.R, np.array([[-self.R[1, 0], -self.R[0, 0]], [self.R[0, 0], -self.R[1, 0]]])
-        zero = np.zeros_like(c)
-        cols = [
-            np.stack((np.ones_like(c), zero), axis=-1) if local is None else np.zeros(c.shape + (2,)),
-            np.stack((zero, np.ones_like(c)), axis=-1) if local is None else np.zeros(c.shape + (2,)),
-            np.stack((c, zero), axis=-1) @ R.T,
-            np.stack((zero, s), axis=-1) @ R.T,
-            (local if local is not None else np.stack((self.a * c, self.b * s), axis=-1)) @ dR.T,
-        ]
-        return np.stack(cols, axis=-1)
+        vector (c, s) and the full local vector (for the rotation derivative; None for the
+        point, whose local vector is (a c, b s) and which moves with the centre)."""
+        (r00, r01), (r10, r11) = self.R
+        lx, ly = (self.a * c, self.b * s) if local is None else (local[..., 0], local[..., 1])
+        out = np.zeros(c.shape + (2, 5))
+        if local is None:
+            out[..., 0, 0] = out[..., 1, 1] = 1.0
+        out[..., 0, 2], out[..., 1, 2] = r00 * c, r10 * c  # R (c, 0)
+        out[..., 0, 3], out[..., 1, 3] = r01 * s, r11 * s  # R (0, s)
+        out[..., 0, 4], out[..., 1, 4] = -r10 * lx - r00 * ly, r00 * lx - r10 * ly  # dR/dphi (lx, ly)
+        return out
 
     def point_gradient(self, rho):
         rho = np.asarray(rho, float)
