@@ -231,13 +231,20 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     from policies import make_policy, policy_names
 
     name = args.policy or "crh"
-    if name not in policy_names():
-        raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(policy_names())}")
+    try:
+        known = policy_names()
+    except ValueError as exc:  # a plug-in that cannot be loaded
+        raise UsageError(f"--policy: {exc}") from None
+    if name not in known:
+        raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(known)}")
     params = {key: getattr(args, key) for key in CRH_OPTIONS[1:] if getattr(args, key) is not None}
     try:
         policy = make_policy(name, **params)
     except ValueError as exc:  # e.g. "lookahead: does not apply to the original CRH"
         raise UsageError(f"--{exc}") from None
+    except TypeError as exc:  # a plug-in's factory that does not take an option
+        given = ", ".join(f"--{key}" for key in params) or "none"
+        raise UsageError(f"--policy {name}: {exc} (options given: {given})") from None
     seed = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.plots_mrcp import plot_mrcp_trajectories

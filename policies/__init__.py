@@ -3,13 +3,18 @@
 ``make_policy(name, **params)`` builds a registered policy by name; ``POLICIES`` lists the
 names. Built in: ``crh``, the new CRH controller of thesis Section 2.4 (:mod:`policies.crh`), and
 ``crh-original``, the original CRH of Section 2.3 (:mod:`policies.crh_original`). Register
-another with :func:`register_policy`.
+another with :func:`register_policy`, or, for the command line (``edmas simulate --policy``), as
+an entry point of the group ``edmas.policies`` of an installed package (``docs/policies.md``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from importlib.metadata import entry_points
 from typing import Any
+
+ENTRY_POINTS = "edmas.policies"
+"""Installed packages add policies under this entry-point group: ``name = "module:factory"``."""
 
 POLICIES: dict[str, Callable[..., Any]] = {}
 
@@ -43,3 +48,10 @@ def _builtin() -> None:
         from policies.crh_original import CrhOriginal
 
         register_policy("crh-original", CrhOriginal)
+    for entry in entry_points(group=ENTRY_POINTS):
+        if entry.name not in POLICIES:
+            try:
+                factory = entry.load()
+            except Exception as exc:  # a broken plug-in is named, not a traceback
+                raise ValueError(f"policy {entry.name!r} ({entry.value}): cannot load: {exc}") from None
+            register_policy(entry.name, factory)

@@ -1,0 +1,71 @@
+"""The policy registry: register_policy, and plug-ins from installed packages' entry points
+(group ``edmas.policies``), as ``edmas simulate --policy`` finds them (docs/policies.md)."""
+
+from __future__ import annotations
+
+import json
+from importlib.metadata import EntryPoint
+from pathlib import Path
+
+import pytest
+
+import policies
+from analysis.cli import main
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mrcp-random.toml"
+
+
+class StayHome:
+    """Every agent goes to the base at t = 0 and stays there: nothing is collected."""
+
+    def __init__(self) -> None:
+        self.replans = 0
+
+    def attach(self, system, sim) -> None:
+        self.replans = 1
+        for j in range(system.mission.N):
+            system.go_home(j)
+
+
+@pytest.fixture
+def plugins(monkeypatch):
+    """Installed entry points replaced by the given (name, value) pairs; a fresh registry."""
+    monkeypatch.setattr(policies, "POLICIES", {})
+
+    def install(*pairs: tuple[str, str]) -> None:
+        found = [EntryPoint(name, value, policies.ENTRY_POINTS) for name, value in pairs]
+        monkeypatch.setattr(policies, "entry_points",
+                            lambda group: found if group == policies.ENTRY_POINTS else [])
+    return install
+
+
+def test_a_registered_name_is_unique(plugins):
+    plugins()
+    policies.register_policy("stay-home", StayHome)
+    with pytest.raises(ValueError, match="'stay-home' is already registered"):
+        policies.register_policy("stay-home", StayHome)
+    assert {"crh", "crh-original", "stay-home"} <= set(policies.policy_names())
+
+
+def test_an_entry_point_policy_runs_from_the_command_line(plugins, tmp_path):
+    plugins(("stay-home", "test_policies:StayHome"))
+    out = tmp_path / "home"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--policy", "stay-home"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"] == "stay-home" and summary["replans"] == 1
+    assert summary["collected"] == 0 and summary["total_reward"] == 0.0
+
+
+@pytest.mark.parametrize("pairs, args, message", [
+    ([("broken", "no_such_module_here:Policy")], ["--policy", "broken"],
+     "--policy: policy 'broken' (no_such_module_here:Policy): cannot load: No module named"),
+    ([("stay-home", "test_policies:StayHome")], ["--policy", "stay-home", "--lookahead", "2"],
+     "--policy stay-home: "),
+])
+def test_a_bad_plugin_is_a_one_line_error(plugins, tmp_path, capsys, pairs, args, message):
+    plugins(*pairs)
+    out = tmp_path / "never"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not out.exists()
