@@ -108,8 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(run)
     run.add_argument("--replications", type=_positive_int, required=True, metavar="N",
                      help="number of replications")
-    run.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="K",
+    run.add_argument("--jobs", type=_positive_int, metavar="K",
                      help="local worker processes; 1 runs serially (default: number of CPUs)")
+    run.add_argument("--scheduler", metavar="ADDRESS",
+                     help="run the replications on the Dask cluster whose scheduler is at ADDRESS "
+                     "(e.g. tcp://10.0.0.5:8786; needs edmas[dask]) instead of local processes")
     run.add_argument("--seed", type=_nonnegative_int, metavar="BASE",
                      help="seed of replication 0 (default: the mission's seed, else 0)")
     run.set_defaults(handler=_run)
@@ -153,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                      help="output folder (default: results)")
     rep.add_argument("--quick", action="store_true", help="smaller runs, for a fast check")
+    rep.add_argument("--scheduler", metavar="ADDRESS",
+                     help="send the experiments' replications (table-2.2's missions) to the Dask "
+                     "cluster whose scheduler is at ADDRESS (needs edmas[dask])")
     rep.set_defaults(handler=_reproduce)
 
     lst = commands.add_parser("list", allow_abbrev=False, help="list the registered experiments")
@@ -266,6 +272,9 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.scheduler is not None and args.jobs is not None:
+        raise UsageError("--jobs: does not apply with --scheduler (the cluster's workers run the "
+                         "replications)")
     mission = _load_mission(args.mission)
     engine, dt = _engine(args)
     base = _seed(args.seed, mission)
@@ -280,10 +289,11 @@ def _run(args: argparse.Namespace) -> int:
         load_finished(out_csv, seeds, METRICS, config)
     except RunnerError as exc:
         raise UsageError(str(exc)) from None
-    args.out.mkdir(parents=True, exist_ok=True)
     fn = functools.partial(replication_metrics, mission=mission, engine=engine, dt=dt)
-    rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs, config=config,
-                            progress=None)
+    with _executor(args.scheduler) as executor:
+        args.out.mkdir(parents=True, exist_ok=True)
+        rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs or os.cpu_count() or 1,
+                                executor=executor, config=config, progress=None)
     failed = int((rows["error"] != "").sum())
     ok = rows.loc[rows["error"] == "", "J"]
     sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
@@ -294,6 +304,22 @@ def _run(args: argparse.Namespace) -> int:
               f"{out_csv}", file=sys.stderr)
         return 1
     return 0
+
+
+@contextmanager
+def _executor(scheduler: str | None) -> Iterator[Any]:
+    """The Dask executor of ``--scheduler`` while the block runs (None without it); an address
+    that does not answer is a :class:`UsageError`."""
+    if scheduler is None:
+        yield None
+        return
+    from analysis.runner import RunnerError, dask_executor
+
+    try:
+        with dask_executor(scheduler) as executor:
+            yield executor
+    except RunnerError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def replication_metrics(seed: int, *, mission: Any, engine: str,
@@ -396,8 +422,10 @@ def _reproduce(args: argparse.Namespace) -> int:
     _check_out(args.out)
     from analysis.report import write_report
 
+    from analysis.runner import using
+
     entries = []
-    with _staged(args.out) as tmp:
+    with _executor(args.scheduler) as executor, _staged(args.out) as tmp, using(executor):
         for name in names:
             experiment = experiments.get(name)
             print(f"edmas: {name}: {experiment.title}", file=sys.stderr)

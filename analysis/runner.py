@@ -1,8 +1,8 @@
 """Seeded replications of one computation, serial or in parallel, recorded row by row in a CSV.
 
 Why: Monte Carlo estimates need many independent runs. Each replication is a pure function of its
-seed, so the rows do not depend on how the runs were scheduled (serially, in local processes, or --
-later -- on a Dask cluster): only ``wall_time_s`` differs. Rows are appended to the CSV as they
+seed, so the rows do not depend on how the runs were scheduled (serially, in local processes, or on a
+Dask cluster): only ``wall_time_s`` differs. Rows are appended to the CSV as they
 finish, so an interrupted batch resumes without redoing finished replications, and one failing
 replication is recorded in its ``error`` cell instead of stopping the batch (as desmod does).
 
@@ -11,13 +11,16 @@ written with ``repr`` (shortest exact round trip), missing values as empty cells
 ``<name>.json`` holds the caller's ``config`` (e.g. a digest of the mission) so that a resume never
 mixes rows made from a different configuration.
 
-Dask hook: :func:`run_replications` accepts any :class:`concurrent.futures.Executor`. A Dask cluster
-will plug in as ``distributed.Client(address).get_executor()``; nothing else changes.
+A Dask cluster is an executor too: :func:`dask_executor` connects to a scheduler (``edmas run
+--scheduler ADDRESS``), and :func:`using` makes an executor the default of every
+:func:`run_replications` inside it (``edmas reproduce --scheduler ADDRESS``: the experiments that
+run replications send them to the cluster).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import csv
 import io
 import json
@@ -27,7 +30,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +46,52 @@ Row = dict[str, Any]
 class RunnerError(ValueError):
     """Unusable input to the runner, e.g. an existing runs file that does not match this batch.
     Its str is one line, starting with the offending file."""
+
+
+_default_executor: cf.Executor | None = None
+
+
+@contextlib.contextmanager
+def using(executor: cf.Executor | None) -> Iterator[cf.Executor | None]:
+    """Within the block, :func:`run_replications` calls given no ``executor`` use this one
+    (instead of serial runs or local processes; None: no default)."""
+    global _default_executor
+    before, _default_executor = _default_executor, executor
+    try:
+        yield executor
+    finally:
+        _default_executor = before
+
+
+SCHEDULER_TIMEOUT = 10.0  # seconds to reach a Dask scheduler
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")  # Dask's; a bare host:port is tcp
+
+
+@contextlib.contextmanager
+def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Executor]:
+    """A :class:`concurrent.futures.Executor` on the Dask cluster whose scheduler listens at
+    ``address`` (e.g. ``tcp://10.0.0.5:8786``, as ``dask scheduler`` prints it); the client is
+    closed on exit. The workers must be able to import edmas: install it where they run.
+    Raises :class:`RunnerError` if Dask is not installed or the scheduler cannot be reached
+    within ``timeout`` seconds (default :data:`SCHEDULER_TIMEOUT`)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise RunnerError("--scheduler: needs Dask's distributed; pip install 'edmas[dask]'") from None
+    scheme = address.split("://")[0] if "://" in address else "tcp"
+    if scheme not in SCHEDULER_SCHEMES:
+        raise RunnerError(f"{address}: not a Dask scheduler address (scheme {scheme!r}; known: "
+                          f"{', '.join(SCHEDULER_SCHEMES)})")
+    try:
+        client = Client(address, timeout=SCHEDULER_TIMEOUT if timeout is None else timeout,
+                        set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise RunnerError(f"{address}: cannot reach a Dask scheduler there ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0] if str(exc) else 'no answer'})") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
 
 
 def columns(metrics: Sequence[str]) -> list[str]:
@@ -65,13 +114,14 @@ def run_replications(
 
     Serial when ``jobs == 1`` (or one replication is left) and no ``executor`` is given, else up
     to ``jobs`` local processes (spawned, so workers start clean on every platform), or the given
-    executor (not shut down here). ``progress``: a tqdm bar on stderr; None shows it only when
+    executor (not shut down here), or else the one set by :func:`using`. ``progress``: a tqdm bar on stderr; None shows it only when
     stderr is a terminal. Successful rows already in ``out_csv`` with the same seed are kept,
     not redone; the file is rewritten at the end with exactly one row per replication. The
     parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
     made with other columns or another ``config``.
     """
     out_csv = Path(out_csv)
+    executor = executor if executor is not None else _default_executor
     header = columns(metrics)
     done = load_finished(out_csv, seeds, metrics, config)
     if config is not None:

@@ -287,3 +287,49 @@ def test_console_script(tmp_path):
     assert failed.stderr.splitlines() == [failed.stderr.strip()]
     assert "horizon" in failed.stderr
     assert not (tmp_path / "out").exists()
+
+
+# --- a Dask cluster (--scheduler) ----------------------------------------------------------------
+
+
+@pytest.fixture
+def scheduler():
+    """The address of a one-worker Dask cluster on loopback (threads, so it starts fast)."""
+    import distributed
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1", dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+def test_run_on_a_dask_cluster_gives_the_rows_of_a_serial_run(tmp_path, random_mission, scheduler):
+    for flags in (["--jobs", "1"], ["--scheduler", scheduler]):
+        out = tmp_path / flags[0].strip("-")
+        assert main(["run", str(random_mission), "--replications", "4", *flags, "--out", str(out),
+                     "--seed", "10"]) == 0
+    serial = runs_without_wall_time(tmp_path / "jobs" / "runs.csv")
+    assert serial == runs_without_wall_time(tmp_path / "scheduler" / "runs.csv")
+    assert len({r["J"] for r in serial}) == 4 and all(r["error"] == "" for r in serial)
+
+
+def test_reproduce_on_a_dask_cluster_gives_the_same_tables(tmp_path, monkeypatch, scheduler):
+    monkeypatch.chdir(tmp_path)
+    for name, flags in (("local", []), ("cluster", ["--scheduler", scheduler])):
+        assert main(["reproduce", "table-2.2", "--quick", "--out", str(tmp_path / name), *flags]) == 0
+    for table in ("table-2.2.csv", "table-2.2-runs.csv"):
+        local, cluster = (runs_without_wall_time(tmp_path / name / table) if "runs" in table
+                          else (tmp_path / name / table).read_text() for name in ("local", "cluster"))
+        assert local == cluster
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--scheduler", "tcp://127.0.0.1:9", "--jobs", "2"], "--jobs: does not apply with --scheduler"),
+    (["--scheduler", "nonsense://x"], "nonsense://x: not a Dask scheduler address"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "tcp://127.0.0.1:9: cannot reach a Dask scheduler there"),
+])
+def test_a_bad_scheduler_is_a_one_line_error(tmp_path, tiny, capsys, monkeypatch, flags, needle):
+    monkeypatch.setattr("analysis.runner.SCHEDULER_TIMEOUT", 1.0)
+    out = tmp_path / "never"
+    assert main(["run", str(tiny), "--replications", "2", *flags, "--out", str(out)]) == 2
+    one_error_line(capsys, needle)
+    assert not out.exists()
