@@ -178,6 +178,24 @@ def running(
     return np.concatenate((out, before[-1:]))
 
 
+def interpolate(
+    values: np.ndarray, a: float, b: float, max_panel: float, x: np.ndarray, order: int = ORDER,
+    levels: Levels = GRADING_LEVELS,
+) -> np.ndarray:
+    """At the points ``x`` in [a, b], the interpolant of the panel of :func:`nodes` (a, b, ...)
+    holding each point, through the ``values`` at that panel's nodes (shape (n, ...)); returns
+    shape (len(x), ...). For a quantity smooth on the panels, as exact as the rule itself, with
+    no new evaluation (e.g. at the nodes of a finer grading of the end panels)."""
+    values = np.asarray(values, dtype=float)
+    edges = _edges(a, b, max_panel, levels)
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
+    y = (x - 0.5 * (edges[k] + edges[k + 1])) / (0.5 * (edges[k + 1] - edges[k]))
+    cells, which = np.unique(k, return_inverse=True)
+    f = values.reshape((edges.size - 1, order) + values.shape[1:])[cells]
+    coef = np.einsum("ml,cl...->cm...", _to_legendre(order), f)
+    return np.einsum("nm,nm...->n...", legendre_basis(y, order - 1), coef[which])
+
+
 ADAPTIVE_TOL = 1e-11  # the last two Legendre coefficients of a panel, relative to the integrand
 ADAPTIVE_ROUNDS = 40  # bisection rounds at most
 ADAPTIVE_GROWTH = 50  # and at most this many times the rule's panels (a noisy integrand stops there)

@@ -118,20 +118,28 @@ class IPAEstimator:
     def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
         segment's nodes, then for the ``idle`` agents at the dJ3 nodes t3 (None for the others).
-        The dJ3 mesh only refines the segment's two end panels, so it shares most of its nodes:
-        each time is evaluated once."""
+        The dJ3 mesh is the segment's own unless an end needs deeper grading (rarely); then it
+        only refines the deepest end panel (0.15^8 of a panel wide), so it shares the other
+        nodes, and on that panel the position and s' are interpolated from its nodes, which
+        is exact to rounding there (no new evaluation: a call with no times still costs one)."""
         s, nodes = self.system, seg.nodes
         S = list(seg.S)
         D = [None if self.slices[j] is None else self.ds(j, nodes) for j in range(s.N)]
         S3, D3 = [None] * s.N, [None] * s.N
+        if not idle:
+            return S, D, S3, D3
+        idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
+        shared = nodes[idx] == t3
+        if shared.all():
+            for j in idle:
+                S3[j], D3[j] = S[j], D[j]
+            return S, D, S3, D3
         for j in idle:
-            idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
-            shared = nodes[idx] == t3
-            extra = t3[~shared]
-            P3, dP3 = np.empty((t3.size, 2)), np.empty((t3.size, 2, self.P))
-            P3[shared], dP3[shared] = S[j][idx[shared]], D[j][idx[shared]]
-            P3[~shared], dP3[~shared] = s.motions[j].position(extra), self.ds(j, extra)
-            S3[j], D3[j] = P3, dP3
+            both = np.concatenate((S[j], D[j].reshape(nodes.size, -1)), axis=1)
+            at = np.empty((t3.size, both.shape[1]))
+            at[shared] = both[idx[shared]]
+            at[~shared] = quadrature.interpolate(both, seg.start, seg.end, QUAD_PANEL, t3[~shared])
+            S3[j], D3[j] = at[:, :2], at[:, 2:].reshape(t3.size, 2, self.P)
         return S, D, S3, D3
 
     # ---------------------------------------------------------------- between events

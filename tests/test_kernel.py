@@ -325,6 +325,21 @@ class TestQuadrature:
         want = quadrature.cumulative(f, a, np.append(t, b))
         np.testing.assert_allclose(quadrature.running(f(t), a, b, 0.25, levels=24), want, rtol=0, atol=1e-12)
 
+    def test_interpolate_at_the_nodes_of_a_deeper_grading(self):
+        """Values at the rule's nodes, interpolated at the nodes of a mesh graded to 24 levels
+        (what the IPA's dJ3 mesh does): the function itself there, to rounding, and the rule's
+        own values back at its nodes."""
+        a, b = 0.5, 3.0
+        f = lambda u: np.stack((np.cos(3 * u), np.exp(u) * np.sin(u)), axis=-1)  # noqa: E731
+        t, _ = quadrature.nodes(a, b, 0.25)
+        fine, _ = quadrature.nodes(a, b, 0.25, levels=24)
+        np.testing.assert_allclose(quadrature.interpolate(f(t), a, b, 0.25, fine), f(fine), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(quadrature.interpolate(f(t), a, b, 0.25, t), f(t), rtol=0, atol=1e-13)
+        mid = 0.5 * (a + b)  # a kink between panels is not smoothed over: each panel is its own
+        g = lambda u: np.abs(u - mid)[:, None]  # noqa: E731
+        panel = quadrature.nodes(a, b, 0.25)[0]
+        np.testing.assert_allclose(quadrature.interpolate(g(panel), a, b, 0.25, fine), g(fine), rtol=0, atol=1e-12)
+
     @settings(max_examples=60, deadline=None)
     @given(
         coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=8),
