@@ -114,8 +114,8 @@ def run_replications(
 
     Serial when ``jobs == 1`` (or one replication is left) and no ``executor`` is given, else up
     to ``jobs`` local processes (spawned, so workers start clean on every platform), or the given
-    executor (not shut down here), or else the one set by :func:`using`. ``progress``: a tqdm bar on stderr; None shows it only when
-    stderr is a terminal. Successful rows already in ``out_csv`` with the same seed are kept,
+    executor (not shut down here), or else the one set by :func:`using`. ``progress``: a tqdm
+    bar on stderr; None shows it only when stderr is a terminal. Successful rows already in ``out_csv`` with the same seed are kept,
     not redone; the file is rewritten at the end with exactly one row per replication. The
     parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
     made with other columns or another ``config``.

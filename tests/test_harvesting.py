@@ -270,7 +270,7 @@ class Invariants:
         self.X0 = sum(t.initial for t in spec.targets)
         self.failures: list[str] = []
         self.times: list[float] = []
-        M, N = spec.M, spec.N
+        N = spec.N
         w = np.array([t.position for t in spec.targets])
         starts = np.array([a.start for a in spec.agents])
         r = np.array([[t.range_for(j) for j in range(N)] for t in spec.targets])
@@ -502,7 +502,7 @@ def test_ellipse_pass_collects_the_integral_of_p(rho0, depth):
         "agents": [{"speed": speed, "deliver_rate": 5.0,
                     "motion": {"kind": "ellipse", "center": list(E.C), "axes": list(E.AXES), "orientation": E.PHI}}]})
     rec = Recorder()
-    res = simulate(m, listeners=[rec])
+    simulate(m, listeners=[rec])
     dist = lambda u: float(np.linalg.norm(E.point(u) - w))
     rho_in = brentq(lambda u: dist(u) - r, rho0 - 1.5, rho0, xtol=1e-15)
     rho_out = brentq(lambda u: dist(u) - r, rho0, rho0 + 1.5, xtol=1e-15)
@@ -633,7 +633,7 @@ def test_zeta0_during_the_approach_and_two_queues_delivered_at_once():
     m = harvesting([target((2.0, 5.0), 1.0, 10.0, 100.0), target((4.5, 5.0), 1.0, 4.0, 100.0)],
                    [leg_agent([(0.0, 5.0), (8.0, 5.0)], beta=beta)], base=((8.0, 5.0), rB))
     rec = Recorder()
-    res = simulate(m, listeners=[rec])
+    simulate(m, listeners=[rec])
     zetas = rec.of("zeta0")
     assert [r["event"].target for r in zetas] == [1, 0]
     # Z_1 = 4: 0.25 + (t - 8) = 4 / beta; Z_0 = 10: 0.25 + (t - 8) = 10 / beta
