@@ -68,7 +68,8 @@ class PoissonArrivals(Arrivals):
             expected = rate * horizon
             count = int(expected + 10.0 * np.sqrt(expected) + 20.0)
             gaps = rng.exponential(1.0 / rate, size=count)
-            times = np.cumsum(gaps)
+            with np.errstate(over="ignore"):  # a rate near the smallest float: times overflow to inf > horizon
+                times = np.cumsum(gaps)
             while times[-1] <= horizon:  # extremely unlikely: draw more
                 times = np.concatenate((times, times[-1] + np.cumsum(rng.exponential(1.0 / rate, size=count))))
             times = times[times <= horizon]
