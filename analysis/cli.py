@@ -421,7 +421,6 @@ def _reproduce(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     _check_out(args.out)
     from analysis.report import write_report
-
     from analysis.runner import using
 
     entries = []

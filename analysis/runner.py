@@ -1,10 +1,10 @@
 """Seeded replications of one computation, serial or in parallel, recorded row by row in a CSV.
 
 Why: Monte Carlo estimates need many independent runs. Each replication is a pure function of its
-seed, so the rows do not depend on how the runs were scheduled (serially, in local processes, or on a
-Dask cluster): only ``wall_time_s`` differs. Rows are appended to the CSV as they
-finish, so an interrupted batch resumes without redoing finished replications, and one failing
-replication is recorded in its ``error`` cell instead of stopping the batch (as desmod does).
+seed, so the rows do not depend on how the runs were scheduled (serially, in local processes, or on
+a Dask cluster): only ``wall_time_s`` differs. Rows are appended to the CSV as they finish, so an
+interrupted batch resumes without redoing finished replications, and one failing replication is
+recorded in its ``error`` cell instead of stopping the batch (as desmod does).
 
 The file holds the columns ``replication, seed, <metrics...>, wall_time_s, error``; floats are
 written with ``repr`` (shortest exact round trip), missing values as empty cells. A sidecar
@@ -115,9 +115,9 @@ def run_replications(
     Serial when ``jobs == 1`` (or one replication is left) and no ``executor`` is given, else up
     to ``jobs`` local processes (spawned, so workers start clean on every platform), or the given
     executor (not shut down here), or else the one set by :func:`using`. ``progress``: a tqdm
-    bar on stderr; None shows it only when stderr is a terminal. Successful rows already in ``out_csv`` with the same seed are kept,
-    not redone; the file is rewritten at the end with exactly one row per replication. The
-    parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
+    bar on stderr; None shows it only when stderr is a terminal. Successful rows already in
+    ``out_csv`` with the same seed are kept, not redone; the file is rewritten at the end with
+    exactly one row per replication. The parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
     made with other columns or another ``config``.
     """
     out_csv = Path(out_csv)

@@ -1,12 +1,13 @@
 """The new cooperative receding-horizon (CRH) controller of thesis Section 2.4.
 
 At each decision time t_k the controller solves P_k (2.7) over the finite joint heading set V_k
-(2.33)-(2.34): every working agent heads to the crossing point C_{l,j} (2.22) of one of its
-active targets (2.19), found by Lemma 2.1 (or, with ``active = "exact"``, by (2.19) itself); joint controls that send two agents to the same
-active target are skipped (Section 2.9). A control is scored by its immediate reward J_I (2.15)
-plus the reward-to-go: the aggregate J_A (2.29) of each agent's greedy travel-cost tour
-(2.25)-(2.28) over its relative-proximity partition (2.24), after ``lookahead`` levels of the
-look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step controller (2.32)).
+(2.33)-(2.34): every working agent heads to the crossing point C_{l,j} (2.22) of one of its active
+targets (2.19), found by Lemma 2.1 (or, with ``active = "exact"``, by (2.19) itself); joint
+controls that send two agents to the same active target are skipped (Section 2.9). A control is
+scored by its immediate reward J_I (2.15) plus the reward-to-go: the aggregate J_A (2.29) of each
+agent's greedy travel-cost tour (2.25)-(2.28) over its relative-proximity partition (2.24), after
+``lookahead`` levels of the look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step
+controller (2.32)).
 With ``refine = "2opt"`` each greedy tour is improved by 2-opt on its travel cost before it is
 scored (the better reward-to-go estimate the thesis suggests in 5.1.1).
 
