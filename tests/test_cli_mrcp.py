@@ -29,7 +29,7 @@ def test_exact_active_sets_from_the_command_line(tmp_path, capsys):
     assert main(["simulate", str(EXAMPLE), "--out", str(out), "--active", "exact"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["params"] == {"active": "exact"}
-    assert summary["collected"] == len(summary["tours"][0]) + sum(len(t) for t in summary["tours"][1:])
+    assert summary["complete"] and summary["collected"] == summary["targets"]
     assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "o"), "--policy", "crh-original",
                  "--active", "exact"]) == 2
     assert "--active: does not apply to the original CRH" in capsys.readouterr().err
