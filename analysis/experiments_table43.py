@@ -54,10 +54,12 @@ the thesis shows them only in its figures).
 Each row optimizes Theta by the IPA gradient descent (4.38) of `policies.optimize.optimize` with
 its default settings (step nu_0 = 0.05, decay 10) and at most {iterations} iterations, from the
 start curves of `starting_mission`. `elliptical`: {ELLIPSES} ellipses per agent flown in sequence
-(family `ellipses`), each toward the centroid of half of the agent's targets, through the base;
+(family `ellipses`), each reaching out to the farthest of half of the agent's targets, through
+the base (the family's default aim; `python benchmarks/start_curves.py` compares the aims);
 J includes the penalty M_C sum C_j of (4.76) with M_C = 1, reported apart in `penalty` (the
 legs that join an ellipse to the base when it misses it are described in
-docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics. The terms are
+docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics, aimed at the centroid of the
+agent's targets. The terms are
 those of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
 optimization's wall time on this shared 2-core machine. `EDMAS_OPT_ITERATIONS` overrides the
 budget.
@@ -71,8 +73,8 @@ counts, M_C nor harmonics; and the budget is short, to keep `edmas reproduce` to
 scale: a mission in which no target is ever emptied has J1 = 0.5 (X_i = sigma t); ours are
 {J1["elliptical"]:.3f} (elliptical) and {J1["fourier"]:.3f} (Fourier), the thesis's 0.090 and
 0.069. Where J1 stays high the curves have not yet been brought over most targets: a few
-normalized gradient steps from centroid-aimed start curves do not get there (the
-event-excitation problem of Section 3.3, which J3 and J4 only partly solve), and the
+normalized gradient steps from the start curves do not get there (the event-excitation
+problem of Section 3.3, which J3 and J4 only partly solve), and the
 elliptical iterates also spend steps on the stiff penalty (the normalized step has a fixed
 length whatever the penalty's curvature; see docs/optimize.md).
 

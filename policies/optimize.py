@@ -54,6 +54,13 @@ from policies.ipa import simulate_with_gradient
 from policies.trajectories import agent_theta, theta_of, with_theta
 
 FAMILIES = ("ellipse", "fourier", "ellipses")
+AIMS = ("centroid", "farthest")
+DEFAULT_AIM = {"ellipse": "centroid", "fourier": "centroid", "ellipses": "farthest"}
+"""Where a built start curve reaches (:func:`start_curve`): the centroid of its targets, or
+the one farthest from the base. By measurement (``python benchmarks/start_curves.py``): a
+sequence's ellipses, each serving a narrow angular group, do better sent out to a target, so
+that each passes one and excites events (Section 3.3); single curves over a wide group do
+better aimed at the centroid."""
 MAX_ELLIPSES = 6
 """The search over E_j (:func:`search_ellipses`) stops at this many ellipses per agent."""
 TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
@@ -259,14 +266,18 @@ def _feasible(mission: MissionSpec, theta: np.ndarray, proposal: np.ndarray,
 
 
 def starting_mission(mission: MissionSpec, family: str, harmonics: int = 2,
-                     ellipses: int | tuple[int, ...] = 1) -> MissionSpec:
+                     ellipses: int | tuple[int, ...] = 1, aim: str | None = None) -> MissionSpec:
     """The mission with every agent flying a curve of ``family``: agents that already fly one
     keep it (an ellipse sequence only if it has E_j ellipses: ``ellipses``, one count for
-    every agent or one per agent); the others get a start curve (:func:`start_curve`). Raises
-    ValueError for an unknown family and :class:`models.mission.MissionError` if no valid
-    start curve fits."""
+    every agent or one per agent); the others get a start curve (:func:`start_curve`) reaching
+    toward ``aim`` (default :data:`DEFAULT_AIM` of the family). Raises ValueError for an
+    unknown family or aim and :class:`models.mission.MissionError` if no valid start curve
+    fits."""
     if family not in FAMILIES:
         raise ValueError(f"family: must be one of {', '.join(FAMILIES)}, got {family!r}")
+    aim = DEFAULT_AIM[family] if aim is None else aim
+    if aim not in AIMS:
+        raise ValueError(f"aim: must be one of {', '.join(AIMS)}, got {aim!r}")
     if harmonics < 1:
         raise ValueError(f"harmonics: must be >= 1, got {harmonics}")
     counts = (ellipses,) * mission.N if isinstance(ellipses, int) else tuple(ellipses)
@@ -280,7 +291,7 @@ def starting_mission(mission: MissionSpec, family: str, harmonics: int = 2,
         if isinstance(m, cls) and not (isinstance(m, EllipseSequenceSpec) and len(m.ellipses) != counts[j]):
             agents.append(agent)
         else:
-            agents.append(start_curve(mission, j, family, harmonics, groups[j], counts[j]))
+            agents.append(start_curve(mission, j, family, harmonics, groups[j], counts[j], aim))
     return validate(dataclasses.replace(mission, agents=tuple(agents)))
 
 
@@ -312,10 +323,11 @@ def _split_by_angle(mission: MissionSpec, targets: list[int], parts: int) -> lis
 
 
 def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
-                targets: list[int], ellipses: int = 1) -> AgentSpec:
+                targets: list[int], ellipses: int = 1, aim: str = "centroid") -> AgentSpec:
     """A start curve for agent ``j`` through its anchor (:func:`_anchor`), reaching toward the
-    centroid of ``targets``: an ellipse with semi-major axis a = half the distance to the
-    centroid (clamped to [0.05 L, 0.4 L]), b = a / 2, its far vertex at the centroid; or the
+    ``aim`` point of ``targets`` (their centroid, or the one farthest from the anchor): an
+    ellipse with semi-major axis a = half the distance to that point (clamped to
+    [0.05 L, 0.4 L]), b = a / 2, its far vertex at the point; or the
     same loop as a first Fourier harmonic (frequency [1, 1]) plus ``harmonics - 1`` harmonics of
     amplitude 0.01 L; or, for ``ellipses``, one such ellipse toward each of ``ellipses`` groups
     of ``targets`` split by angle (:func:`_split_by_angle`), all through the anchor. The curve
@@ -325,10 +337,10 @@ def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
     anchor = _anchor(mission, agent)
     fallback = 2 * math.pi * j / max(mission.N, 1)
     if family == "ellipses":
-        loops = [_loop(mission, anchor, group, fallback + 2 * math.pi * k / ellipses)
+        loops = [_loop(mission, anchor, group, fallback + 2 * math.pi * k / ellipses, aim)
                  for k, group in enumerate(_split_by_angle(mission, targets, ellipses))]
     else:
-        loops = [_loop(mission, anchor, targets, fallback)]
+        loops = [_loop(mission, anchor, targets, fallback, aim)]
     for _ in range(60):
         if family == "ellipses":
             motion = EllipseSequenceSpec(tuple(_curve("ellipse", anchor, u, a, 0.5 * a, 1, 0.0)
@@ -352,13 +364,19 @@ def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
 
 
 def _loop(mission: MissionSpec, anchor: np.ndarray, targets: list[int],
-          fallback: float) -> tuple[np.ndarray, float]:
-    """Direction u from the anchor toward the centroid of ``targets`` (the angle ``fallback``
-    if there are none) and the semi-major axis a = half that distance, clamped to
-    [0.05 L, 0.4 L]."""
+          fallback: float, aim: str) -> tuple[np.ndarray, float]:
+    """Direction u from the anchor toward the ``aim`` point of ``targets`` (the centroid or
+    the target farthest from the anchor; the angle ``fallback`` if there are none) and the
+    semi-major axis a = half that distance, clamped to [0.05 L, 0.4 L]."""
     L = space_size(mission)
-    centroid = np.mean([mission.targets[i].position for i in targets], axis=0) if targets else anchor
-    offset = centroid - anchor
+    points = np.array([mission.targets[i].position for i in targets], float).reshape(-1, 2)
+    if not targets:
+        point = anchor
+    elif aim == "centroid":
+        point = points.mean(axis=0)
+    else:
+        point = points[np.argmax(np.linalg.norm(points - anchor, axis=1))]
+    offset = point - anchor
     dist = float(np.linalg.norm(offset))
     u = offset / dist if dist > 1e-9 * L else np.array([math.cos(fallback), math.sin(fallback)])
     return u, min(max(0.5 * dist, 0.05 * L), 0.4 * L)

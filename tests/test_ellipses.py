@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from analysis.cli import main
-from models.mission import MissionError, dump_toml, mission_from_dict
+from models.mission import MissionError, dump_toml, load_mission, mission_from_dict
 from models.motion import CurveMotion, Ellipse, EllipseSequenceMotion, base_penalty
 from models.simulate import simulate
 from models.spec import EllipseSequenceSpec
@@ -334,3 +335,21 @@ def test_table_4_3_quick(tmp_path):
     assert table.loc["elliptical", "thesis_J"] == 0.19 and table.loc["fourier", "thesis_J1"] == 0.069
     assert np.isfinite(table["J"]).all() and (table["penalty"] >= 0).all()
     assert all((tmp_path / f).is_file() for f in output.figures) and len(output.figures) == 6
+
+
+def test_sequence_start_ellipses_reach_out_to_a_target():
+    """Family ``ellipses`` aims each start ellipse at the farthest target of its group (its far
+    vertex there, so it passes a target: events from the start), the other families at the
+    centroid (``policies.optimize.DEFAULT_AIM``); an unknown aim is refused."""
+    mission = load_mission(Path(__file__).resolve().parents[1] / "examples" / "case-ii.toml")
+    targets = np.array([t.position for t in mission.targets])
+    base = np.array(mission.base.position)
+    for aim, at_target in (("farthest", True), ("centroid", False)):
+        start = starting_mission(mission, "ellipses", ellipses=2, aim=aim)
+        vertices = np.array([2.0 * np.array(e.center) - base for a in start.agents for e in a.motion.ellipses])
+        gaps = np.linalg.norm(vertices[:, None, :] - targets[None], axis=-1).min(axis=1)
+        assert np.all(gaps < 1e-9) if at_target else np.all(gaps > 0.1)
+    assert starting_mission(mission, "ellipses", ellipses=2) == starting_mission(mission, "ellipses", ellipses=2,
+                                                                                 aim="farthest")
+    with pytest.raises(ValueError, match="aim: must be one of centroid, farthest"):
+        starting_mission(mission, "fourier", aim="middle")
