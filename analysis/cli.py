@@ -130,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--ellipses", type=_ellipses_count, metavar="E|auto",
                      help="ellipses per agent of --family ellipses (default 1); auto: the search "
                      "of Section 4.3, per agent: E_j + 1 in turn until no agent's is better than E_j")
+    opt.add_argument("--aim", choices=("centroid", "farthest"),
+                     help="built start curves reach toward the centroid of the agent's targets or "
+                     "the farthest of them (default: centroid; farthest for --family ellipses)")
     opt.add_argument("--harmonics", type=_positive_int, metavar="N",
                      help="harmonics of a built Fourier start curve (default 2; --family fourier)")
     opt.add_argument("--iterations", type=_positive_int, default=50, metavar="N",
@@ -349,12 +352,12 @@ def _optimize(args: argparse.Namespace) -> int:
         raise UsageError("--ellipses: only applies to --family ellipses")
     seed = _seed(args.seed, mission)
     from models.mission import MissionError
-    from policies.optimize import optimize, search_ellipses, starting_mission
+    from policies.optimize import DEFAULT_AIM, optimize, search_ellipses, starting_mission
 
     search = args.ellipses == "auto"
     count = 1 if search or args.ellipses is None else args.ellipses
     try:
-        start = starting_mission(mission, args.family, args.harmonics or 2, ellipses=count)
+        start = starting_mission(mission, args.family, args.harmonics or 2, ellipses=count, aim=args.aim)
     except MissionError as exc:
         raise UsageError(str(exc)) from None
     _check_out(args.out)
@@ -374,7 +377,7 @@ def _optimize(args: argparse.Namespace) -> int:
         tried: list = []
         if search:
             try:
-                tried, best_index = search_ellipses(mission, **options)
+                tried, best_index = search_ellipses(mission, aim=args.aim, **options)
             except MissionError as exc:
                 raise UsageError(str(exc)) from None
             count, found = tried[best_index]
@@ -389,7 +392,7 @@ def _optimize(args: argparse.Namespace) -> int:
             "family": args.family, "iterations": len(found.history),
             "best_iteration": found.best_iteration, "stopped": found.stopped,
             "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa,
-            "wall_time_s": wall}
+            "aim": args.aim or DEFAULT_AIM[args.family], "wall_time_s": wall}
         if args.family == "ellipses":
             result.summary["optimize"]["ellipses"] = list(count) if search else count
             result.summary["optimize"]["search"] = [

@@ -191,7 +191,29 @@ def test_optimize_cli_writes_a_mission_that_simulate_replays(tmp_path, capsys):
     assert abs(summary["J"] - summary["optimize"]["J_best"]) <= 1e-12
 
 
+def test_optimize_cli_aim_sets_the_start_curves(tmp_path, capsys):
+    """``--aim`` reaches the start curve's far vertex to the chosen point; summary.json records
+    it, and the family's default when it is not given."""
+    mission = tmp_path / "two.toml"  # a second, nearer target: the aims differ
+    mission.write_text(TOML.replace("[[agents]]", "[[targets]]\nposition = [6.0, 5.5]\nrange = 0.5\n"
+                                    "collect_rate = 20.0\narrival = { kind = \"constant\", rate = 0.5 }\n\n[[agents]]"))
+    J_start = {}
+    for aim in ("farthest", None):
+        out = tmp_path / f"aim-{aim}"
+        flags = [] if aim is None else ["--aim", aim]
+        assert main(["optimize", str(mission), "--family", "ellipse", "--iterations", "1", *flags,
+                     "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["optimize"]["aim"] == (aim or "centroid")
+        J_start[aim] = summary["optimize"]["J_start"]
+        assert J_start[aim] == optimize(starting_mission(load_mission(mission), "ellipse", aim=aim),
+                                        iterations=1, seed=3).J_start
+    assert J_start["farthest"] != J_start[None]
+    capsys.readouterr()
+
+
 @pytest.mark.parametrize("args, field", [
+    (["--family", "ellipse", "--aim", "middle"], "--aim"),
     (["--family", "ellipse", "--harmonics", "2"], "--harmonics"),
     (["--family", "spiral"], "--family"),
     (["--family", "ellipse", "--iterations", "0"], "--iterations"),
