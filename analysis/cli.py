@@ -30,6 +30,10 @@ METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 ENGINES = ("event", "time")
 IPA_FORMS = ("exact", "thesis")
 FAMILIES = ("ellipse", "fourier", "ellipses")
+AIMS = ("centroid", "farthest")
+ACTIVE_SETS = ("lemma", "exact")
+"""Copies of the library's choices (policies.optimize, policies.crh), so that building the
+parser imports no simulation code; tests/test_cli.py checks that they agree."""
 
 
 class UsageError(Exception):
@@ -97,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     crh.add_argument("--refine", choices=("none", "2opt"),
                      help="reward-to-go tours: greedy (none, default) or improved by 2-opt "
                      "(thesis 5.1.1)")
-    crh.add_argument("--active", choices=("lemma", "exact"),
+    crh.add_argument("--active", choices=ACTIVE_SETS,
                      help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
                      "exactly by their definition (2.19)")
     sim.set_defaults(handler=_simulate)
@@ -130,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--ellipses", type=_ellipses_count, metavar="E|auto",
                      help="ellipses per agent of --family ellipses (default 1); auto: the search "
                      "of Section 4.3, per agent: E_j + 1 in turn until no agent's is better than E_j")
-    opt.add_argument("--aim", choices=("centroid", "farthest"),
+    opt.add_argument("--aim", choices=AIMS,
                      help="built start curves reach toward the centroid of the agent's targets or "
                      "the farthest of them (default: centroid; farthest for --family ellipses)")
     opt.add_argument("--harmonics", type=_positive_int, metavar="N",

@@ -58,9 +58,8 @@ start curves of `starting_mission`. `elliptical`: {ELLIPSES} ellipses per agent 
 the base (the family's default aim; `python benchmarks/start_curves.py` compares the aims);
 J includes the penalty M_C sum C_j of (4.76) with M_C = 1, reported apart in `penalty` (the
 legs that join an ellipse to the base when it misses it are described in
-docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics, aimed at the centroid of the
-agent's targets. The terms are
-those of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
+docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics, aimed at
+the centroid of the agent's targets. The terms are those of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
 optimization's wall time on this shared 2-core machine. `EDMAS_OPT_ITERATIONS` overrides the
 budget.
 

@@ -112,13 +112,14 @@ def run_replications(
 ) -> pd.DataFrame:
     """Run ``fn(seeds[k])`` for every replication ``k`` and return the rows sorted by ``k``.
 
-    Serial when ``jobs == 1`` (or one replication is left) and no ``executor`` is given, else up
-    to ``jobs`` local processes (spawned, so workers start clean on every platform), or the given
-    executor (not shut down here), or else the one set by :func:`using`. ``progress``: a tqdm
-    bar on stderr; None shows it only when stderr is a terminal. Successful rows already in
-    ``out_csv`` with the same seed are kept, not redone; the file is rewritten at the end with
-    exactly one row per replication. The parent of ``out_csv`` must exist. Raises :class:`RunnerError` if ``out_csv`` exists but was
-    made with other columns or another ``config``.
+    On the given ``executor`` (not shut down here), else on the one set by :func:`using`, else
+    serially when ``jobs == 1`` (or one replication is left) and in up to ``jobs`` local
+    processes otherwise (spawned, so workers start clean on every platform). ``progress``: a
+    tqdm bar on stderr; None shows it only when stderr is a terminal. Successful rows already
+    in ``out_csv`` with the same seed are kept, not redone; the file is rewritten at the end
+    with exactly one row per replication. The parent of ``out_csv`` must exist. Raises
+    :class:`RunnerError` if ``out_csv`` exists but was made with other columns or another
+    ``config``.
     """
     out_csv = Path(out_csv)
     executor = executor if executor is not None else _default_executor

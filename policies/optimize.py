@@ -209,17 +209,21 @@ def optimize(
 
 
 def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int = MAX_ELLIPSES,
-                    aim: str | None = None, **options) -> tuple[list[tuple[tuple[int, ...], OptimizeResult]], int]:
+                    aim: str | None = None,
+                    **options) -> tuple[list[tuple[tuple[int, ...], OptimizeResult]], int]:
     """The search over E_j of Section 4.3, per agent: optimize (``options`` go to
     :func:`optimize`) from start curves with ``first`` ellipses for every agent
-    (:func:`starting_mission`, with ``aim``), then, agent by agent, with one more ellipse for that agent (the
-    others at their best counts so far), keeping a count when it lowers the best J. It stops
-    when E_j + 1 is no better than E_j for every agent (or E_j is ``max_ellipses``). Returns
-    every (counts, result) tried, in order, and the index of the best."""
+    (:func:`starting_mission`, aimed by ``aim``), then, agent by agent, with one more ellipse
+    for that agent (the others at their best counts so far), keeping a count when it lowers the
+    best J. It stops when E_j + 1 is no better than E_j for every agent (or E_j is
+    ``max_ellipses``). Returns every (counts, result) tried, in order, and the index of the best."""
     if not 1 <= first <= max_ellipses:
         raise ValueError(f"ellipses: need 1 <= first <= max_ellipses, got {first}, {max_ellipses}")
-    counts = (first,) * mission.N
-    tried = [(counts, optimize(starting_mission(mission, "ellipses", ellipses=counts, aim=aim), **options))]
+
+    def trial(counts: tuple[int, ...]) -> tuple[tuple[int, ...], OptimizeResult]:
+        return counts, optimize(starting_mission(mission, "ellipses", ellipses=counts, aim=aim), **options)
+
+    tried = [trial((first,) * mission.N)]
     best, improved = 0, True
     while improved:
         improved = False
@@ -228,7 +232,7 @@ def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int =
             if counts[j] >= max_ellipses:
                 continue
             more = counts[:j] + (counts[j] + 1,) + counts[j + 1:]
-            tried.append((more, optimize(starting_mission(mission, "ellipses", ellipses=more, aim=aim), **options)))
+            tried.append(trial(more))
             if tried[-1][1].J_best < tried[best][1].J_best:
                 best, improved = len(tried) - 1, True
     return tried, best

@@ -333,3 +333,11 @@ def test_a_bad_scheduler_is_a_one_line_error(tmp_path, tiny, capsys, monkeypatch
     assert main(["run", str(tiny), "--replications", "2", *flags, "--out", str(out)]) == 2
     one_error_line(capsys, needle)
     assert not out.exists()
+
+
+def test_the_parser_choices_are_the_library_s():
+    from analysis import cli
+    from policies import crh, optimize
+
+    assert cli.FAMILIES == optimize.FAMILIES and cli.AIMS == optimize.AIMS
+    assert cli.ACTIVE_SETS == tuple(crh.ACTIVE_SETS)
