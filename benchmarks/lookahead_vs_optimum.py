@@ -4,6 +4,10 @@ of Lemma 2.1 (2.23) or by their definition (2.19) (``--active exact``,
 :func:`policies.crh_terms.arc_targets`).
 
     python benchmarks/lookahead_vs_optimum.py [--instances 12] [--active lemma|exact] [--lookahead 7]
+                                              [--rewards random|lambda|equal] [--seed 5]
+
+``--rewards``: lambda ~ U(2, 12) and D ~ U(100, 400) (``random``, the default), lambda ~
+U(2, 12) and D = 300 (``lambda``), or lambda = 10 and D = 300 (``equal``).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ def main(argv=None) -> int:
     parser.add_argument("--instances", type=int, default=12)
     parser.add_argument("--active", choices=("lemma", "exact"), default="lemma")
     parser.add_argument("--lookahead", type=int, default=7)
+    parser.add_argument("--rewards", choices=("random", "lambda", "equal"), default="random")
+    parser.add_argument("--seed", type=int, default=5)
     args = parser.parse_args(argv)
     differ = [0, 0]  # active-set evaluations of the look-ahead trees where (2.23) and (2.19) differ, all
 
@@ -40,11 +46,15 @@ def main(argv=None) -> int:
         return exact if args.active == "exact" else lemma
 
     crh.ACTIVE_SETS[args.active] = compared
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(args.seed)
     gaps = []
     for _ in range(args.instances):
         x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
         lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
+        if args.rewards != "random":
+            D = np.full(7, 300.0)
+        if args.rewards == "equal":
+            lam = np.full(7, 10.0)
         best = optimal_order(x, Y, lam, D)
         policy = Crh(lookahead=args.lookahead, active=args.active)
         run = run_mrcp(one_agent(x, Y, lam, D), policy).summary
@@ -52,7 +62,8 @@ def main(argv=None) -> int:
         print(f"gap {100 * gaps[-1]:7.4f}%  CRH order {run['tours'][0]}  optimal {list(best.order)}  "
               f"headed for {[d.targets[0] for d in policy.decisions]}")
     gaps = np.array(gaps)
-    print(f"look-ahead {args.lookahead}, {'exact (2.19)' if args.active == 'exact' else 'Lemma 2.1'} "
+    print(f"look-ahead {args.lookahead}, {args.rewards} rewards, "
+          f"{'exact (2.19)' if args.active == 'exact' else 'Lemma 2.1'} "
           f"active sets: optimum on "
           f"{int(np.sum(gaps <= 1e-6))} of {gaps.size}, never above: {bool(np.all(gaps >= -1e-6))}, "
           f"largest gap {100 * gaps.max():.3f}%; the two active sets differ in {differ[0]} of "

@@ -153,23 +153,45 @@ def test_exact_active_set_holds_every_sampled_target_and_lemma_target(targets, x
 # --------------------------------------------------------------------------- exhaustive
 
 
-def test_lookahead_as_deep_as_the_targets_vs_exhaustive_optimum():
-    """7 targets, one agent, look-ahead 7: the CRH reward never exceeds the exhaustive optimum
-    (it is a feasible tour) and equals it on most instances. Equality on every instance, which
-    the issue asks for, does not hold, even with exact active sets: a look-ahead step moves
-    the agent H_k toward an active target without always collecting one (Section 2.4.4), so
-    depth 7 does not enumerate the visit orders; see docs/mrcp.md."""
+def _full_lookahead_gap(x, Y, lam, D) -> float:
+    """1 - (reward of the CRH with look-ahead as deep as the targets) / (exhaustive optimum)."""
+    best = optimal_order(x, Y, lam, D).reward
+    got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=len(Y))).summary["total_reward"]
+    return 1.0 - got / best
+
+
+@pytest.mark.parametrize("rewards", ["random", "equal"])
+def test_full_lookahead_vs_optimum(rewards):
+    """7 uniform random targets, one agent, look-ahead 7, lambda ~ U(2, 12) and D ~ U(100, 400)
+    or all equal: the CRH never exceeds the exhaustive optimum (it flies a feasible tour) and
+    equals it on most instances but not on all, which the issue asks for: the heading set holds
+    only targets of least travel cost d / (lambda / D) somewhere on F_j, and the optimal first
+    leg can go to another (docs/mrcp.md; the test below is a case with equal rewards)."""
     rng = np.random.default_rng(5)
-    equal = 0
-    n = 8
-    for _ in range(n):
+    gaps = []
+    for _ in range(8):
         x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
         lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
-        best = optimal_order(x, Y, lam, D).reward
-        got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=7)).summary["total_reward"]
-        assert got <= best * (1 + 1e-6)  # capture radius 1e-9 of the space: a hair earlier
-        equal += got >= best * (1 - 1e-6)
-    assert equal >= n // 2
+        if rewards == "equal":
+            lam, D = np.full(7, 10.0), np.full(7, 300.0)
+        gaps.append(_full_lookahead_gap(x, Y, lam, D))
+    assert min(gaps) >= -1e-6  # capture radius 1e-9 of the space: a hair earlier
+    assert sum(g <= 1e-6 for g in gaps) >= len(gaps) // 2
+
+
+def test_full_lookahead_misses_a_cluster_behind_a_nearer_target():
+    """Equal rewards do not make the heading set complete: six targets clustered at the origin,
+    31 to the agent's west, and one target 9 to its east. From every point of F_j the single
+    target is nearer, so it is the only active target; the CRH collects it first and loses
+    against the optimum, which collects the cluster first."""
+    x = np.array([31.0, 0.0])
+    Y = np.array([[0, 0], [0, 1], [0, -1], [1, 0], [-1, 0], [0, 2], [40, 0]], dtype=float)
+    lam, D = np.full(7, 1.0), np.full(7, 150.0)
+    zeta = np.zeros(7)
+    for active in (active_targets, arc_targets):  # by Lemma 2.1 and by the definition (2.19)
+        assert np.flatnonzero(active(x, 9.0, Y, lam / D, zeta)).tolist() == [6]
+    assert optimal_order(x, Y, lam, D).order[-1] == 6
+    assert _full_lookahead_gap(x, Y, lam, D) > 0.05
 
 
 # --------------------------------------------------------------------------- terms
