@@ -119,7 +119,11 @@ def first_root(
     L(s) = g + d s - K s^2/2 and U(s) = g + d s + K s^2/2; if U has a root s1 then g is strictly
     decreasing on [0, s1] (s1 < |d|/K), so the first root is the only one in [s_L, s1], with s_L
     the root of L: ``brentq`` on that bracket. Otherwise step by s_L, which cannot skip a root.
-    A touch (g within ``gtol`` of 0 without crossing) counts as a root.
+    A touch (g within ``gtol`` of 0 without crossing) counts as a root, and so does a bracket
+    narrower than ``xtol``: a steep guard can stay above ``gtol`` at every representable time
+    before its root (|g'| times the spacing of floats near t exceeds ``gtol``). A step too
+    short to move t is an error: the guard is too steep for floating point there. The steps
+    are the roots of L and U in the form without cancellation.
     """
     K = max(curvature_bound, 1e-300)
     t, gt = a, g(a)
@@ -127,9 +131,10 @@ def first_root(
         if gt <= gtol:
             return t
         d = dg(t)
-        s_low = (d + np.sqrt(d * d + 2.0 * K * gt)) / K
+        root_low = np.sqrt(d * d + 2.0 * K * gt)
+        s_low = (d + root_low) / K if d >= 0.0 else 2.0 * gt / (root_low - d)
         if d < 0.0 and d * d > 2.0 * K * gt:
-            s_up = (-d - np.sqrt(d * d - 2.0 * K * gt)) / K
+            s_up = 2.0 * gt / (np.sqrt(d * d - 2.0 * K * gt) - d)
             hi = min(b, t + s_up)
             lo = min(t + s_low, hi)
             g_hi = g(hi)
@@ -138,8 +143,13 @@ def first_root(
                 return lo if g_lo <= 0.0 else brentq(g, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps)
             if hi == b:  # strictly decreasing up to b and still positive
                 return None
+            if s_up <= xtol:  # g(hi) > 0 by rounding only: the root is within xtol
+                return hi
         if t + s_low >= b:
             return b if g(b) <= gtol else None
+        if t + s_low == t:
+            raise RuntimeError(f"first_root: the guard is too steep to resolve at t = {t!r} "
+                               f"(g = {gt:.3g}, g' = {d:.3g}, curvature bound {K:.3g})")
         t += s_low
         gt = g(t)
     raise RuntimeError("first_root: no convergence (is the curvature bound right?)")

@@ -84,6 +84,15 @@ _FOURIER_SAMPLES = 4096
 """Points of one period at which a Fourier curve is checked to stay inside the space."""
 _RATIO_TOLERANCE = 1e-9
 """Relative tolerance of f_x / f_y = p / q."""
+_MIN_RANGE = 1e-9
+"""Ranges are at least this fraction of the space's larger side: a smaller one is numerically
+zero against the positions (as an MRCP capture radius is raised to, :data:`models.mrcp.MIN_RADIUS`)."""
+_MAX_RATE = 1e9
+"""Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
+mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""
+_MAX_COORDINATE = 1e30
+"""The space's coordinates are at most this in magnitude, so that the objective's normalizers
+(Section 4.1.7: M_R grows like the fourth power of the sides) stay finite."""
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")
 _TOML_LOCATION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\Z")
@@ -238,6 +247,28 @@ def _per_agent(value: object, where: str, n_agents: int) -> float | tuple[float,
     return tuple(_positive(item, f"{where}[{j}]") for j, item in enumerate(items))
 
 
+def _bounded(value: float | tuple[float, ...], where: str, low: float, high: float,
+             why: str) -> float | tuple[float, ...]:
+    """``value`` (a scalar or one value per agent, as :func:`_per_agent` returns) if every entry
+    is in [low, high], else a MissionError naming the entry and ``why``."""
+    items = value if isinstance(value, tuple) else (value,)
+    for j, x in enumerate(items):
+        if not low <= x <= high:
+            field = f"{where}[{j}]" if isinstance(value, tuple) else where
+            raise MissionError(field, f"{x!r} is outside [{low:.3g}, {high:.3g}]: {why}")
+    return value
+
+
+def _range(value: object, where: str, n_agents: int, space: _Space) -> float | tuple[float, ...]:
+    return _bounded(_per_agent(value, where, n_agents), where, _MIN_RANGE * space.scale, math.inf,
+                    f"a range under {_MIN_RANGE:g} of the space's larger side is numerically zero")
+
+
+def _rate(value: float | tuple[float, ...], where: str) -> float | tuple[float, ...]:
+    return _bounded(value, where, 0.0, _MAX_RATE,
+                    "a faster rate leaves the queues (4.5)-(4.9) no numerical precision")
+
+
 def _fmt(point: Sequence[float]) -> str:
     return "[" + ", ".join(f"{float(c):.10g}" for c in point) + "]"
 
@@ -258,6 +289,8 @@ def _space(value: object) -> _Space:
     for k, (low, high) in enumerate(((xmin, xmax), (ymin, ymax))):
         if not low < high:
             raise MissionError(f"space[{k}]", f"needs min < max, got [{low!r}, {high!r}]")
+        _bounded((low, high), f"space[{k}]", -_MAX_COORDINATE, _MAX_COORDINATE,
+                 "the objective's normalizers would overflow (rescale the units)")
     return _Space(xmin, xmax, ymin, ymax)
 
 
@@ -272,7 +305,7 @@ def _seed(value: object) -> int:
 def _base(value: object, space: _Space, n_agents: int) -> BaseSpec:
     table = _fields(value, "base", _BASE_KEYS)
     return BaseSpec(position=_inside(_required(table, "position", "base"), "base.position", space),
-                    range=_per_agent(_required(table, "range", "base"), "base.range", n_agents))
+                    range=_range(_required(table, "range", "base"), "base.range", n_agents, space))
 
 
 def _arrival(value: object, where: str) -> ArrivalSpec:
@@ -299,9 +332,9 @@ def _target(value: object, where: str, space: _Space, n_agents: int) -> TargetSp
     table = _fields(value, where, _TARGET_KEYS)
     return TargetSpec(
         position=_inside(_required(table, "position", where), f"{where}.position", space),
-        range=_per_agent(_required(table, "range", where), f"{where}.range", n_agents),
-        collect_rate=_per_agent(_required(table, "collect_rate", where), f"{where}.collect_rate",
-                                n_agents),
+        range=_range(_required(table, "range", where), f"{where}.range", n_agents, space),
+        collect_rate=_rate(_per_agent(_required(table, "collect_rate", where), f"{where}.collect_rate",
+                                      n_agents), f"{where}.collect_rate"),
         arrival=_arrival(_required(table, "arrival", where), f"{where}.arrival"),
         initial=_nonnegative(table.get("initial", 0.0), f"{where}.initial"),
         weight=_positive(table.get("weight", 1.0), f"{where}.weight"),
@@ -416,6 +449,7 @@ def _agent(value: object, where: str, kind: str, space: _Space,
         deliver_rate = _positive(_required(table, "deliver_rate", where), f"{where}.deliver_rate")
     else:
         deliver_rate = _nonnegative(table.get("deliver_rate", 0.0), f"{where}.deliver_rate")
+    _rate(deliver_rate, f"{where}.deliver_rate")
     motion = _motion(_required(table, "motion", where), f"{where}.motion", space)
     if isinstance(motion, WaypointsSpec):
         # A start away from points[0] is allowed: the agent first flies start -> points[0].

@@ -17,6 +17,7 @@ import numpy as np
 
 from models.mission import (
     MissionError,
+    _array,
     _fields,
     _inside,
     _nonnegative,
@@ -168,7 +169,7 @@ def mrcp_from_dict(data: Mapping[str, Any]) -> MrcpMissionSpec:
     base = _fields(_required(table, "base", ""), "base", ("position",))
     position = _inside(_required(base, "position", "base"), "base.position", space)
     targets = tuple(_target(item, f"targets[{i}]", space)
-                    for i, item in enumerate(table.get("targets", [])))
+                    for i, item in enumerate(_array(table.get("targets", []), "targets")))
     agents = tuple(_agent(item, f"agents[{j}]", space)
                    for j, item in enumerate(_tables(_required(table, "agents", ""), "agents")))
     arrivals = _arrivals(table["arrivals"], horizon) if "arrivals" in table else None

@@ -223,6 +223,23 @@ class TestFirstRoot:
         got = first_root(g, dg, 0.0, 20.0, 2.0, 1e-16, 1e-14)
         assert got == pytest.approx(7.0 - 1e-3, abs=1e-10)
 
+    def test_steep_guard_within_a_float_of_its_root(self):
+        # |g'| times the spacing of floats near t0 (1.8e-15) exceeds gtol: g stays above gtol
+        # at t0, so the bracket is narrower than any step; the root is within xtol of t0
+        t0 = 15.505301762577
+        g = lambda t: 2.8e-12 - 5309.0 * (t - t0) - 1e3 * (t - t0) ** 2
+        dg = lambda t: -5309.0 - 2e3 * (t - t0)
+        got = first_root(g, dg, t0, t0 + 1.0, 1.8e6, gtol=7.75e-13, xtol=5e-11)
+        assert abs(got - t0) <= 5e-11
+
+    def test_guard_too_steep_for_floats_is_an_error(self):
+        # the first root is 1e-15 past t0, under the spacing of floats there, and no bracket
+        # closes: an error, not 100000 steps that cannot move t
+        t0 = 21.133773991121295
+        with pytest.raises(RuntimeError, match="too steep"):
+            first_root(lambda t: 1.23 - 1e15 * (t - t0), lambda t: -1e15, t0, t0 + 1.0, 1.8e30,
+                       gtol=1e-13, xtol=5e-11)
+
     @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
     @given(f=cosine_sums(), b=st.floats(1.0, 15.0))
     def test_never_later_than_first_root(self, f, b):

@@ -503,6 +503,16 @@ BAD_CASES = {
                              "agents[0].deliver_rate", "required"),
     "point not a pair": (edit("position = [8, 8]", "position = [8, 8, 8]"),
                          "targets[1].position", "pair"),
+    "range numerically zero": (edit("[0.5, 0.4, 0.3]", "[0.5, 1e-320, 0.3]"),
+                               "targets[1].range[1]", "numerically zero"),
+    "base range numerically zero": (edit("range = 0.5\n\n[[targets]]", "range = 1e-12\n\n[[targets]]"),
+                                    "base.range", "numerically zero"),
+    "collect rate beyond precision": (edit("[100, 50, 20]", "[100, 1e30, 20]"),
+                                      "targets[1].collect_rate[1]", "precision"),
+    "deliver rate beyond precision": (edit("speed = 2\ndeliver_rate = 500", "speed = 2\ndeliver_rate = 1e12"),
+                                      "agents[0].deliver_rate", "precision"),
+    "space too large": (edit("space = [[0, 10], [0, 10]]", "space = [[0, 1e308], [0, 10]]"),
+                        "space[0][1]", "overflow"),
 }
 
 

@@ -59,6 +59,7 @@ def edit(path: str, value):
     ("arrivals", {"rate": 0.1, "reward": [3, 2], "deadline": [10, 20], "until": 5},
      "arrivals.reward", "lo <= hi"),
     ("q", 0.5, "q", "unknown key"),
+    ("targets", 3.5, "targets", "must be an array"),
 ])
 def test_bad_mrcp_missions_name_the_field(path, value, field, text):
     with pytest.raises(MissionError) as info:
