@@ -7,6 +7,7 @@ the same bytes for the same run.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -29,18 +30,21 @@ def plot_trajectories(result: Any, path: Path) -> None:
     (x0, x1), (y0, y1) = mission.space
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, color="black", lw=1.0,
                            label="mission space"))
+    # a range circle about a point of the space with a radius beyond twice its diagonal lies
+    # outside the view: drawn at that radius it looks the same (Agg stalls on radius 1e30)
+    reach = 2.0 * math.hypot(x1 - x0, y1 - y0)
     for i, target in enumerate(mission.targets):
         x, y = target.position
         ax.plot([x], [y], "o", color=TARGET_COLOR, ms=5, label="targets" if i == 0 else None)
         for r in _ranges(target, mission.N):
-            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8, color=TARGET_COLOR,
+            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8, color=TARGET_COLOR,
                                 label="target range" if i == 0 else None))
         ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     if mission.base is not None:
         x, y = mission.base.position
         ax.plot([x], [y], "s", color=BASE_COLOR, ms=7, label="base")
         for r in _ranges(mission.base, mission.N):
-            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8, color=BASE_COLOR,
+            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8, color=BASE_COLOR,
                                 label="base range"))
     colors = matplotlib.colormaps["tab10"].colors
     for j, positions in enumerate(result.paths):

@@ -49,6 +49,7 @@ KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
 """Order of simultaneous events: leaving before emptying before entering (then target, agent)."""
 
 QUAD_PANEL = 0.25  # longest Gauss-Legendre panel for the objective, in time units
+MAX_SEGMENT = 4096 * QUAD_PANEL  # longest stretch integrated at once: bounds its nodes' memory
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,8 @@ class Mode:
 
 @dataclass(frozen=True)
 class Segment:
-    """One mode's stretch of a sample path, as integrated by :meth:`HarvestingSystem.advance`:
+    """A stretch of one mode of a sample path (at most :data:`MAX_SEGMENT` long; a longer mode
+    comes in several), as integrated by :meth:`HarvestingSystem.advance`:
     Gauss-Legendre ``nodes`` and ``weights`` on [start, end] (the rule of
     ``quadrature.nodes(start, end, QUAD_PANEL)``), the agents' positions at the nodes, the state
     at the nodes and at ``end`` (last column), and the mode that held throughout."""
@@ -294,9 +296,12 @@ class HarvestingSystem:
         return X, Z, Y
 
     def advance(self, t: float) -> None:
-        """Bring the state to time t (within the current mode), integrating the objective."""
-        if t <= self.time:
-            return
+        """Bring the state to time t (within the current mode), integrating the objective in
+        stretches of at most :data:`MAX_SEGMENT`, each handed to the segment listeners."""
+        while t > self.time:
+            self._integrate(min(t, self.time + MAX_SEGMENT))
+
+    def _integrate(self, t: float) -> None:
         nodes, weights = quadrature.nodes(self.time, t, QUAD_PANEL)
         ts = np.append(nodes, t)
         X, Z, Y = self.values(ts)

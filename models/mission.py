@@ -90,6 +90,9 @@ zero against the positions (as an MRCP capture radius is raised to, :data:`model
 _MAX_RATE = 1e9
 """Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
 mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""
+_MAX_HORIZON = 1e7
+"""The objective is integrated on Gauss-Legendre panels of at most 0.25 time units
+(:data:`models.harvesting.QUAD_PANEL`): a longer horizon takes over 4e7 of them (minutes)."""
 _MAX_COORDINATE = 1e30
 """The space's coordinates are at most this in magnitude, so that the objective's normalizers
 (Section 4.1.7: M_R grows like the fourth power of the sides) stay finite."""
@@ -490,7 +493,9 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     name = table.get("name", "")
     if not isinstance(name, str):
         raise MissionError("name", f"must be a string, got {_show(name)}")
-    horizon = _positive(_required(table, "horizon", ""), "horizon")
+    horizon = _bounded(_positive(_required(table, "horizon", ""), "horizon"), "horizon", 0.0,
+                       _MAX_HORIZON, "the objective's rule has a panel every 0.25 time units, so "
+                       "the run would not end in reasonable time (use a larger time unit)")
     space = _space(_required(table, "space", ""))
     q = _number(table.get("q", 0.5), "q")
     if not 0.0 <= q <= 1.0:

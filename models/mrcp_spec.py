@@ -142,6 +142,10 @@ def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
         fails=None if fails is None else _nonnegative(fails, f"{where}.fails"))
 
 
+MAX_ARRIVALS = 1e5
+"""Random targets expected over a mission at most (every decision weighs every open target)."""
+
+
 def _arrivals(value: object, horizon: float | None) -> RewardArrivalSpec:
     table = _fields(value, "arrivals", _ARRIVAL_KEYS)
     until = table.get("until")
@@ -149,8 +153,13 @@ def _arrivals(value: object, horizon: float | None) -> RewardArrivalSpec:
     if until is None and horizon is None:
         raise MissionError("arrivals.until", "is required when the mission has no horizon "
                                              "(else targets would arrive for ever)")
+    rate = _nonnegative(_required(table, "rate", "arrivals"), "arrivals.rate")
+    span = min(t for t in (until, horizon) if t is not None)
+    if rate * span > MAX_ARRIVALS:
+        raise MissionError("arrivals.rate", f"{rate!r} brings {rate * span:.3g} targets on average "
+                                            f"until t = {span:.6g}, more than {MAX_ARRIVALS:.0e}")
     return RewardArrivalSpec(
-        rate=_nonnegative(_required(table, "rate", "arrivals"), "arrivals.rate"),
+        rate=rate,
         reward=_interval(_required(table, "reward", "arrivals"), "arrivals.reward"),
         deadline=_interval(_required(table, "deadline", "arrivals"), "arrivals.deadline"),
         alpha=_alpha(table, "arrivals"),

@@ -210,6 +210,16 @@ def test_simulate_keeps_other_files_in_an_existing_folder(tmp_path, tiny):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "tiny.toml"]  # no staging left
 
 
+def test_a_range_far_beyond_the_space_is_drawn(tmp_path):
+    """A target whose range covers the whole space (1e30) simulates and plots (Agg used to stall
+    on such a circle; plots draw it at twice the space's diagonal, which looks the same)."""
+    text = (Path(__file__).resolve().parents[1] / "examples" / "chapter3-case1.toml").read_text()
+    path = tmp_path / "wide.toml"
+    path.write_text(text.replace("range = 0.2", "range = 1e30", 1))
+    simulate_into(path, tmp_path / "out")
+    assert (tmp_path / "out" / "trajectories.png").stat().st_size > 0
+
+
 def test_simulate_time_engine(tmp_path, tiny):
     simulate_into(tiny, tmp_path / "out", "--engine", "time", "--dt", "0.01")
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["engine"] == "time"

@@ -132,6 +132,24 @@ def test_thesis_form_misses_the_phase_sensitivity(gradients):
     assert np.mean(thesis <= 1e-3) < 0.95
 
 
+def test_modes_in_stretches_change_neither_j_nor_the_gradient(gradients, monkeypatch):
+    """A mode longer than MAX_SEGMENT is integrated in stretches (bounded memory). Cutting the
+    modes of the first pairs into stretches of 1.3 time units changes J and dJ/dTheta only by
+    the rule's quadrature error: to rounding on most pairs, and by up to 1e-7 in J and 2e-4
+    of the gradient's scale where a path grazes a range circle (the cuts add graded nodes)."""
+    import models.harvesting
+
+    monkeypatch.setattr(models.harvesting, "MAX_SEGMENT", 1.3)
+    exact = 0
+    for mission, result, gradient, _, _ in gradients[:6]:
+        cut, ipa = simulate_with_gradient(mission)
+        assert cut.summary["J"] == pytest.approx(result.summary["J"], rel=1e-6)
+        error = np.abs(ipa.gradient() - gradient).max() / np.abs(gradient).max()
+        assert error <= 1e-3
+        exact += error <= 1e-12
+    assert exact >= 3
+
+
 def test_gradient_is_zero_without_events():
     # event excitation (Section 3.3): a curve that passes no target and never reaches the base
     # leaves X', Z', Y' at zero, so dJ1 = dJ2 = 0 (J3, J4 still give a gradient)

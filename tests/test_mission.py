@@ -511,6 +511,7 @@ BAD_CASES = {
                                       "targets[1].collect_rate[1]", "precision"),
     "deliver rate beyond precision": (edit("speed = 2\ndeliver_rate = 500", "speed = 2\ndeliver_rate = 1e12"),
                                       "agents[0].deliver_rate", "precision"),
+    "horizon too long": (edit("horizon = 20", "horizon = 1e30"), "horizon", "reasonable time"),
     "space too large": (edit("space = [[0, 10], [0, 10]]", "space = [[0, 1e308], [0, 10]]"),
                         "space[0][1]", "overflow"),
 }

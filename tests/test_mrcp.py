@@ -60,6 +60,8 @@ def edit(path: str, value):
      "arrivals.reward", "lo <= hi"),
     ("q", 0.5, "q", "unknown key"),
     ("targets", 3.5, "targets", "must be an array"),
+    ("arrivals", {"rate": 0.02, "reward": [1, 2], "deadline": [10, 20], "until": 1e30},
+     "arrivals.rate", "2e+28 targets on average"),
 ])
 def test_bad_mrcp_missions_name_the_field(path, value, field, text):
     with pytest.raises(MissionError) as info:
