@@ -195,7 +195,7 @@ def _simulate(args: argparse.Namespace) -> int:
     for option in CRH_OPTIONS:
         if getattr(args, option) is not None:
             raise UsageError(f"--{option}: only applies to missions of kind mrcp")
-    engine, dt = _engine(args)
+    engine, dt = _engine(args, mission)
     if args.ipa is not None and not args.gradient:
         raise UsageError("--ipa: only applies with --gradient")
     if args.gradient and engine != "event":
@@ -283,7 +283,7 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError("--jobs: does not apply with --scheduler (the cluster's workers run the "
                          "replications)")
     mission = _load_mission(args.mission)
-    engine, dt = _engine(args)
+    engine, dt = _engine(args, mission)
     base = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.runner import RunnerError, load_finished, run_replications
@@ -470,13 +470,19 @@ def _load_mission(path: Path) -> Any:
         raise UsageError(str(exc)) from None
 
 
-def _engine(args: argparse.Namespace) -> tuple[str, float | None]:
-    """``--engine`` and ``--dt``, checked together: the time engine needs a step, the event
-    engine takes none."""
+def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
+    """``--engine`` and ``--dt``, checked together: the time engine needs a step, at most
+    :data:`des.timestep.MAX_STEPS` of them over the mission's horizon; the event engine takes
+    none."""
+    from des.timestep import MAX_STEPS, steps
+
     if args.engine == "time" and args.dt is None:
         raise UsageError("--dt: required with --engine time (a time step > 0)")
     if args.engine == "event" and args.dt is not None:
         raise UsageError("--dt: only applies to --engine time")
+    if args.engine == "time" and steps(mission.horizon, args.dt) > MAX_STEPS:
+        raise UsageError(f"--dt: {args.dt!r} takes {steps(mission.horizon, args.dt):.3g} steps over "
+                         f"the horizon {mission.horizon!r}, more than {MAX_STEPS:.0e}")
     return args.engine, args.dt
 
 

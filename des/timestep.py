@@ -17,6 +17,15 @@ from des.events import Event
 from des.trace import Trace
 
 
+MAX_STEPS = 10**7
+"""Steps of one run at most (about ten minutes here): a smaller dt is an error, not a hang."""
+
+
+def steps(horizon: float, dt: float) -> int:
+    """The number of steps of :func:`run_fixed_step` over [0, horizon]."""
+    return int(np.ceil(horizon / dt - 1e-9))
+
+
 class Steppable(Protocol):
     def step(self, t: float, h: float) -> list[Event]: ...
 
@@ -28,8 +37,11 @@ def run_fixed_step(
     ``on_step(t)`` is called before each step (e.g. to sample the state for plots)."""
     if not dt > 0.0:
         raise ValueError(f"dt: must be positive, got {dt}")
+    n = steps(horizon, dt)
+    if n > MAX_STEPS:
+        raise ValueError(f"dt: {dt!r} takes {n:.3g} steps over the horizon {horizon!r}, "
+                         f"more than {MAX_STEPS:.0e}")
     trace = Trace()
-    n = int(np.ceil(horizon / dt - 1e-9))
     for k in range(n):
         t = k * dt
         h = min(dt, horizon - t)

@@ -1,5 +1,6 @@
 """Unit tests of the hybrid discrete-event kernel (des/): exact event-time tools (roots),
-Gauss-Legendre quadrature, named random streams and the SimPy kernel's tie order.
+Gauss-Legendre quadrature, named random streams, the SimPy kernel's tie order and the
+fixed-step engine's steps.
 
 Every reference value is computed independently of the code under test: hand solutions,
 polynomials built from known roots, dense sampling + brentq, exact antiderivatives.
@@ -20,6 +21,7 @@ from des.events import Event
 from des.kernel import Simulation
 from des.rng import RandomStreams
 from des.roots import disk_interval, first_root, trig_coefficients, trig_roots
+from des.timestep import run_fixed_step, steps
 from models.harvesting import KINDS, rank as harvesting_rank
 
 
@@ -613,3 +615,24 @@ def test_zeno_behaviour_is_stopped():
     with pytest.raises(RuntimeError, match="Zeno"):
         sim.run()
     assert len(sim.trace.events) <= Simulation.MAX_EVENTS_AT_ONE_INSTANT + 1
+
+
+class TestFixedStep:
+    def test_steps_cover_the_horizon_with_a_short_last_one(self):
+        class Clock:
+            def __init__(self):
+                self.steps = []
+
+            def step(self, t, h):
+                self.steps.append((t, h))
+                return []
+
+        model = Clock()
+        run_fixed_step(model, 1.0, 0.3)
+        assert [round(t, 12) for t, _ in model.steps] == [0.0, 0.3, 0.6, 0.9]
+        assert sum(h for _, h in model.steps) == pytest.approx(1.0, abs=1e-15)
+        assert steps(1.0, 0.3) == 4 and steps(1.0, 0.25) == 4
+
+    def test_too_many_steps_is_an_error_not_a_hang(self):
+        with pytest.raises(ValueError, match="more than 1e\\+07"):
+            run_fixed_step(None, 50.0, 1e-12)
