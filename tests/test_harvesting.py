@@ -85,7 +85,7 @@ def test_reference_integral_matches_adaptive_quadrature():
     half = math.sqrt(r * r - a * a) / v
     for t0, t1 in [(tc - half, tc + half), (tc - half, tc - 0.1), (tc + 0.2, tc + half)]:
         ref, err = quad(lambda t: 1 - math.sqrt(a * a + v * v * (t - tc) ** 2) / r, t0, t1,
-                        epsabs=1e-15, epsrel=1e-14, points=[tc] if t0 < tc < t1 else None)
+                        epsabs=0.0, epsrel=1e-13, points=[tc] if t0 < tc < t1 else None)
         assert int_p(a, v, r, tc, t0, t1) == pytest.approx(ref, rel=1e-13, abs=1e-15)
 
 
