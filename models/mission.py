@@ -392,6 +392,9 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
             raise MissionError(f"{where}.{phases}",
                                f"needs one phase per amplitude in {amplitudes} "
                                f"({len(series[amplitudes])}), got {len(series[phases])}")
+    if not any(series["a"] + series["b"]):
+        raise MissionError(where, "has zero length (every amplitude in a and b is 0): a curve "
+                                  "flown at constant speed needs one")
     return FourierSpec(frequency=frequency, **series)
 
 
@@ -514,7 +517,7 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     agents = tuple(_agent(item, f"agents[{j}]", kind, space, base)
                    for j, item in enumerate(agent_tables))
     for j, agent in enumerate(agents):
-        _check_loop(agent, horizon, f"agents[{j}].motion.points")
+        _check_loop(agent, horizon, f"agents[{j}].motion")
     extra = dict(_table(table.get("extra", {}), "extra"))
     return MissionSpec(kind=kind, horizon=horizon,
                        space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
@@ -524,15 +527,34 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
 
 def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
     """A looping tour so short that reaching the horizon takes more than
-    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart) is an error, not a
-    hang; a loop of length 0 stays put."""
+    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart), or a closed curve
+    flown more laps than that (e.g. at speed 1e30), is an error, not a hang: their crossings are
+    laid out lap by lap. A loop of length 0 stays put."""
     motion = agent.motion
-    if not (isinstance(motion, WaypointsSpec) and motion.loop):
+    if isinstance(motion, WaypointsSpec):
+        legs = loop_legs(motion.points, agent.speed, horizon) if motion.loop else 0.0
+        if legs > MAX_LOOP_LEGS:
+            raise MissionError(f"{where}.points", f"the loop is so short that flying it until the "
+                                                  f"horizon takes {legs:.3g} legs, more than "
+                                                  f"{MAX_LOOP_LEGS} legs")
         return
-    legs = loop_legs(motion.points, agent.speed, horizon)
-    if legs > MAX_LOOP_LEGS:
-        raise MissionError(where, f"the loop is so short that flying it until the horizon takes "
-                                  f"{legs:.3g} legs, more than {MAX_LOOP_LEGS} legs")
+    length = _lap_length(motion, agent.start)
+    laps = horizon * agent.speed / length if length > 0.0 else 0.0
+    if laps > MAX_LOOP_LEGS:
+        raise MissionError(where, f"flying the curve until the horizon at speed {agent.speed!r} "
+                                  f"takes {laps:.3g} laps, more than {MAX_LOOP_LEGS}")
+
+
+def _lap_length(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec, anchor: Point) -> float:
+    """At most the length of one lap (one cycle of an ellipse sequence): the polygon through
+    _FOURIER_SAMPLES points of each curve."""
+    shapes = motion.ellipses if isinstance(motion, EllipseSequenceSpec) else (motion,)
+    length = 0.0
+    for shape in shapes:
+        curve = curve_shape(shape, anchor)
+        points = curve.point(np.arange(_FOURIER_SAMPLES + 1) * (curve.period / _FOURIER_SAMPLES))
+        length += float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+    return length
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:

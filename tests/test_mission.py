@@ -298,6 +298,7 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
             "b": [draw(amplitude) * 0.18 * size / ny for _ in range(ny)],
             "phase_x": [draw(phase) for _ in range(nx)],
             "phase_y": [draw(phase) for _ in range(ny)]}
+        assume(any(agent["motion"]["a"] + agent["motion"]["b"]))  # a curve of length 0 is an error
         if kind == "collection":
             agent["start"] = at(draw(middle), draw(middle))  # the anchor (4.75)
         elif draw(st.booleans()):
@@ -463,6 +464,8 @@ BAD_CASES = {
     "ellipse leaves": (edit("axes = [4, 1]", "axes = [4, 6]"), "agents[1].motion",
                        "leaves the space"),
     "fourier leaves": (edit("b = [0.8]", "b = [1.2]"), "agents[2].motion", "leaves the space"),
+    "fourier of length 0": (edit("a = [1.5], b = [0.8]", "a = [0.0], b = [0]"), "agents[2].motion",
+                            "zero length"),
     "unknown motion kind": (edit('"ellipse"', '"circle"'), "agents[1].motion.kind", "circle"),
     "unknown arrival kind": (edit('"poisson"', '"gamma"'), "targets[1].arrival.kind", "gamma"),
     "unknown mission kind": (edit('kind = "harvesting"', 'kind = "patrol"'), "kind",
@@ -511,6 +514,10 @@ BAD_CASES = {
                                       "targets[1].collect_rate[1]", "precision"),
     "deliver rate beyond precision": (edit("speed = 2\ndeliver_rate = 500", "speed = 2\ndeliver_rate = 1e12"),
                                       "agents[0].deliver_rate", "precision"),
+    "curve flown too many laps": (
+        edit("deliver_rate = 500\nmotion = { kind = \"ellipse\"",
+             "speed = 1e30\ndeliver_rate = 500\nmotion = { kind = \"ellipse\""),
+        "agents[1].motion", "laps, more than 1000000"),
     "horizon too long": (edit("horizon = 20", "horizon = 1e30"), "horizon", "reasonable time"),
     "space too large": (edit("space = [[0, 10], [0, 10]]", "space = [[0, 1e308], [0, 10]]"),
                         "space[0][1]", "overflow"),
