@@ -120,12 +120,23 @@ def _alpha(table: Mapping[str, Any], where: str) -> float:
     return alpha
 
 
+def _decay(reward: float, deadline: float, where: str) -> None:
+    """The rate of decay lambda / D of (2.17)-(2.18) must be a finite, nonzero float: the travel
+    cost d / (lambda / D) divides by it."""
+    if not 1e-300 <= reward / deadline <= 1e300:
+        raise MissionError(where, f"reward / deadline = {reward / deadline:.3g} is outside [1e-300, "
+                                  f"1e300]: the travel cost (2.18) divides by it")
+
+
 def _target(value: object, where: str, space: Any) -> RewardTargetSpec:
     table = _fields(value, where, _TARGET_KEYS)
+    reward = _positive(_required(table, "reward", where), f"{where}.reward")
+    deadline = _positive(_required(table, "deadline", where), f"{where}.deadline")
+    _decay(reward, deadline, f"{where}.deadline")
     return RewardTargetSpec(
         position=_inside(_required(table, "position", where), f"{where}.position", space),
-        reward=_positive(_required(table, "reward", where), f"{where}.reward"),
-        deadline=_positive(_required(table, "deadline", where), f"{where}.deadline"),
+        reward=reward,
+        deadline=deadline,
         alpha=_alpha(table, where),
         radius=_nonnegative(table.get("radius", 0.0), f"{where}.radius"),
         appears=_nonnegative(table.get("appears", 0.0), f"{where}.appears"))
@@ -154,14 +165,18 @@ def _arrivals(value: object, horizon: float | None) -> RewardArrivalSpec:
         raise MissionError("arrivals.until", "is required when the mission has no horizon "
                                              "(else targets would arrive for ever)")
     rate = _nonnegative(_required(table, "rate", "arrivals"), "arrivals.rate")
+    reward = _interval(_required(table, "reward", "arrivals"), "arrivals.reward")
+    deadline = _interval(_required(table, "deadline", "arrivals"), "arrivals.deadline")
+    _decay(reward[0], deadline[1], "arrivals.deadline")
+    _decay(reward[1], deadline[0], "arrivals.deadline")
     span = min(t for t in (until, horizon) if t is not None)
     if rate * span > MAX_ARRIVALS:
         raise MissionError("arrivals.rate", f"{rate!r} brings {rate * span:.3g} targets on average "
                                             f"until t = {span:.6g}, more than {MAX_ARRIVALS:.0e}")
     return RewardArrivalSpec(
         rate=rate,
-        reward=_interval(_required(table, "reward", "arrivals"), "arrivals.reward"),
-        deadline=_interval(_required(table, "deadline", "arrivals"), "arrivals.deadline"),
+        reward=reward,
+        deadline=deadline,
         alpha=_alpha(table, "arrivals"),
         radius=_nonnegative(table.get("radius", 0.0), "arrivals.radius"),
         until=until)

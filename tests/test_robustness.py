@@ -1,0 +1,74 @@
+"""Mutated example missions: each is either rejected with a one-line MissionError naming a field,
+or it simulates to the end with the conservation law X + Z + Y = X(0) + arrivals intact (an
+MRCP mission: its controller runs to mission-end). The mutations are the ones that found the
+bugs this guards against: a value scaled far from its own (a collect rate 1e6 times larger
+froze the root finder), replaced by a negative, zero, huge, tiny, non-finite or mistyped one,
+or its key removed."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from models.mission import MissionError, mission_from_dict
+from models.mrcp import run_mrcp
+from models.simulate import simulate
+from policies.crh import Crh
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+CASES = ("case-i", "case-iii", "chapter3-case1", "chapter3-case2", "mrcp-random")
+REPLACEMENTS = (-1, 0, -0.5, 0.0, 1e-320, 1e-12, 1e6, 1e9, 1e12, 1e30, 1e308, math.nan, math.inf,
+                "x", True, [], [1, 2, 3], {})
+SCALES = (1e-9, 1e-3, 0.5, 2.0, 1e3, 1e6, 1e9)
+
+
+def _scalars(data, path=()):
+    """The key paths of every number, string and boolean in ``data``."""
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        if isinstance(value, (dict, list)):
+            yield from _scalars(value, path + (key,))
+        else:
+            yield path + (key,)
+
+
+@st.composite
+def mutated(draw):
+    """An example mission with one or two of its values scaled by up to 1e9 either way, replaced
+    or removed."""
+    data = tomllib.loads((EXAMPLES / f"{draw(st.sampled_from(CASES))}.toml").read_text())
+    for _ in range(draw(st.integers(1, 2))):
+        path = draw(st.sampled_from(sorted(_scalars(data), key=repr)))
+        parent = data
+        for key in path[:-1]:
+            parent = parent[key]
+        value, how = parent[path[-1]], draw(st.integers(0, 5))
+        if how == 0 and isinstance(parent, dict):
+            del parent[path[-1]]
+        elif how <= 3 and isinstance(value, (int, float)) and not isinstance(value, bool):
+            parent[path[-1]] = value * draw(st.sampled_from(SCALES))  # valid but extreme, mostly
+        else:
+            parent[path[-1]] = draw(st.sampled_from(REPLACEMENTS))
+    return data
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=mutated())
+def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
+    try:
+        mission = mission_from_dict(data)
+    except MissionError as exc:
+        assert exc.field and "\n" not in str(exc)
+        event("rejected")
+        return
+    event(f"runs: {mission.kind}")
+    if mission.kind == "mrcp":
+        assert run_mrcp(mission, Crh(lookahead=2)).summary["mission_time"] >= 0.0
+        return
+    summary = simulate(mission, seed=0, plot_samples=0).summary
+    assert math.isfinite(summary["J"])
+    assert summary["conservation_error"] < 1e-9
