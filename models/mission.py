@@ -90,6 +90,13 @@ zero against the positions (as an MRCP capture radius is raised to, :data:`model
 _MAX_RATE = 1e9
 """Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
 mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""
+_MAX_AMOUNT = 1e30
+"""Data amounts (initial queues, packet sizes) are at most this, so that the normalizer M_X
+(Section 4.1.7, the data that can arrive) stays finite."""
+_MAX_PACKETS = 1e6
+"""Poisson packets expected over the horizon at most: each one is an event."""
+_MAX_BREAKPOINTS = 1e7
+"""Breakpoints of a piecewise-linear rate over the horizon at most: each is drawn at the start."""
 _MAX_HORIZON = 1e7
 """The objective is integrated on Gauss-Legendre panels of at most 0.25 time units
 (:data:`models.harvesting.QUAD_PANEL`): a longer horizon takes over 4e7 of them (minutes)."""
@@ -311,35 +318,44 @@ def _base(value: object, space: _Space, n_agents: int) -> BaseSpec:
                     range=_range(_required(table, "range", "base"), "base.range", n_agents, space))
 
 
-def _arrival(value: object, where: str) -> ArrivalSpec:
+def _arrival(value: object, where: str, horizon: float) -> ArrivalSpec:
     kind = _choice(_required(_table(value, where), "kind", where), f"{where}.kind", ARRIVAL_KINDS,
                    "arrival kind")
     table = _fields(value, where, _ARRIVAL_KEYS[kind], f" for kind {kind!r}")
     if kind != "piecewise-linear":
-        rate = _nonnegative(_required(table, "rate", where), f"{where}.rate")
+        rate = _rate(_nonnegative(_required(table, "rate", where), f"{where}.rate"), f"{where}.rate")
         if kind == "constant":
             return ArrivalSpec(kind, rate=rate)
-        return ArrivalSpec(kind, rate=rate, size=_positive(table.get("size", 1.0), f"{where}.size"))
-    mean = _nonnegative(_required(table, "mean", where), f"{where}.mean")
+        _bounded(rate, f"{where}.rate", 0.0, _MAX_PACKETS / horizon,
+                 f"more than {_MAX_PACKETS:.0e} packets expected over the horizon {horizon!r} "
+                 f"(each one is an event)")
+        size = _bounded(_positive(table.get("size", 1.0), f"{where}.size"), f"{where}.size", 0.0,
+                        _MAX_AMOUNT, "the normalizer M_X (Section 4.1.7) would overflow")
+        return ArrivalSpec(kind, rate=rate, size=size)
+    mean = _rate(_nonnegative(_required(table, "mean", where), f"{where}.mean"), f"{where}.mean")
     spread = None
     if "spread" in table:
         spread = _nonnegative(table["spread"], f"{where}.spread")
         if spread > mean:
             raise MissionError(f"{where}.spread",
                                f"must be <= mean ({mean!r}) so the rate stays >= 0, got {spread!r}")
-    period = _positive(table.get("period", 1.0), f"{where}.period")
+    period = _bounded(_positive(table.get("period", 1.0), f"{where}.period"), f"{where}.period",
+                      horizon / _MAX_BREAKPOINTS, math.inf,
+                      f"more than {_MAX_BREAKPOINTS:.0e} breakpoints of the rate over the horizon "
+                      f"{horizon!r}")
     return ArrivalSpec(kind, mean=mean, period=period, spread=spread)
 
 
-def _target(value: object, where: str, space: _Space, n_agents: int) -> TargetSpec:
+def _target(value: object, where: str, space: _Space, n_agents: int, horizon: float) -> TargetSpec:
     table = _fields(value, where, _TARGET_KEYS)
     return TargetSpec(
         position=_inside(_required(table, "position", where), f"{where}.position", space),
         range=_range(_required(table, "range", where), f"{where}.range", n_agents, space),
         collect_rate=_rate(_per_agent(_required(table, "collect_rate", where), f"{where}.collect_rate",
                                       n_agents), f"{where}.collect_rate"),
-        arrival=_arrival(_required(table, "arrival", where), f"{where}.arrival"),
-        initial=_nonnegative(table.get("initial", 0.0), f"{where}.initial"),
+        arrival=_arrival(_required(table, "arrival", where), f"{where}.arrival", horizon),
+        initial=_bounded(_nonnegative(table.get("initial", 0.0), f"{where}.initial"), f"{where}.initial",
+                         0.0, _MAX_AMOUNT, "the normalizer M_X (Section 4.1.7) would overflow"),
         weight=_positive(table.get("weight", 1.0), f"{where}.weight"),
     )
 
@@ -510,7 +526,7 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     base = _base(table["base"], space, n_agents) if "base" in table else None
     if base is None and kind == "harvesting":
         raise MissionError("base", "is required for a harvesting mission (agents deliver to it)")
-    targets = tuple(_target(item, f"targets[{i}]", space, n_agents)
+    targets = tuple(_target(item, f"targets[{i}]", space, n_agents, horizon)
                     for i, item in enumerate(_tables(_required(table, "targets", ""), "targets")))
     if kind == "harvesting" and base is not None:
         _check_a5(targets, base, n_agents)

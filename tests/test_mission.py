@@ -309,7 +309,11 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(missions())
 def test_round_trip_through_toml(data: dict[str, Any]) -> None:
-    spec = mission_from_dict(data)
+    try:
+        spec = mission_from_dict(data)
+    except MissionError as exc:  # a curve so small that it is flown over 1e6 laps (BAD_CASES)
+        assume("laps, more than" not in exc.problem)
+        raise
     text = dump_toml(spec)
     assert mission_from_dict(tomllib.loads(text)) == spec
     assert mission_from_dict(mission_to_dict(spec)) == spec
@@ -518,6 +522,14 @@ BAD_CASES = {
         edit("deliver_rate = 500\nmotion = { kind = \"ellipse\"",
              "speed = 1e30\ndeliver_rate = 500\nmotion = { kind = \"ellipse\""),
         "agents[1].motion", "laps, more than 1000000"),
+    "arrival rate beyond precision": (edit('"constant", rate = 0.5', '"constant", rate = 1e308'),
+                                      "targets[0].arrival.rate", "precision"),
+    "too many packets": (edit('"poisson", rate = 0.5', '"poisson", rate = 1e6'),
+                         "targets[1].arrival.rate", "packets expected"),
+    "initial beyond the normalizer": (edit("initial = 3", "initial = 1e300"), "targets[1].initial",
+                                      "M_X"),
+    "too many breakpoints": (edit("period = 2 }", "period = 1e-12 }"), "targets[2].arrival.period",
+                             "breakpoints"),
     "horizon too long": (edit("horizon = 20", "horizon = 1e30"), "horizon", "reasonable time"),
     "space too large": (edit("space = [[0, 10], [0, 10]]", "space = [[0, 1e308], [0, 10]]"),
                         "space[0][1]", "overflow"),

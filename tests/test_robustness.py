@@ -11,7 +11,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from models.mission import MissionError, mission_from_dict
@@ -65,6 +65,14 @@ def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
         assert exc.field and "\n" not in str(exc)
         event("rejected")
         return
+    # the test's budget, not the model's limits: skip missions that run for minutes (a speed or
+    # horizon scaled 1e3 flies the space thousands of times; thousands of random MRCP targets)
+    (x0, x1), (y0, y1) = mission.space
+    if mission.kind != "mrcp":
+        assume(mission.horizon * max(a.speed for a in mission.agents) <= 200 * max(x1 - x0, y1 - y0))
+    elif mission.arrivals is not None:
+        span = min(t for t in (mission.arrivals.until, mission.horizon) if t is not None)
+        assume(mission.arrivals.rate * span <= 50)
     event(f"runs: {mission.kind}")
     if mission.kind == "mrcp":
         assert run_mrcp(mission, Crh(lookahead=2)).summary["mission_time"] >= 0.0
