@@ -24,6 +24,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
+from des.errors import SimulationError
+
 METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 """The objective terms recorded per replication by ``edmas run``."""
 
@@ -56,6 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.handler(args)
     except UsageError as exc:
         print(f"edmas: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:  # the mission passed validation but its run cannot go on
+        print(f"edmas: error: the run cannot go on: {_one_line(str(exc))} (check the mission's "
+              f"speeds and rates)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("edmas: interrupted (rerun the same `edmas run` to resume)", file=sys.stderr)

@@ -19,6 +19,7 @@ from typing import Protocol
 import simpy
 
 from des.bus import EventBus
+from des.errors import SimulationError
 from des.events import Event
 from des.trace import Trace
 
@@ -82,7 +83,7 @@ class Simulation:
         if event.time == self._last_time:
             self._same_time += 1
             if self._same_time > self.MAX_EVENTS_AT_ONE_INSTANT:
-                raise RuntimeError(
+                raise SimulationError(
                     f"Zeno behaviour: more than {self.MAX_EVENTS_AT_ONE_INSTANT} events at t = {event.time!r} "
                     f"(last: {event.kind}, target {event.target}, agent {event.agent})"
                 )

@@ -20,6 +20,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import brentq
 
+from des.errors import SimulationError
+
 
 def disk_interval(p: np.ndarray, u: np.ndarray, w: np.ndarray, r: float) -> tuple[float, float] | None:
     """The times (t_in, t_out) when ``p + u t`` is inside the disk (w, r), or None.
@@ -148,7 +150,7 @@ def first_root(
         if t + s_low >= b:
             return b if g(b) <= gtol else None
         if t + s_low == t:
-            raise RuntimeError(f"first_root: the guard is too steep to resolve at t = {t!r} "
+            raise SimulationError(f"first_root: the guard is too steep to resolve at t = {t!r} "
                                f"(g = {gt:.3g}, g' = {d:.3g}, curvature bound {K:.3g})")
         t += s_low
         gt = g(t)

@@ -100,6 +100,9 @@ _MAX_BREAKPOINTS = 1e7
 _MAX_HORIZON = 1e7
 """The objective is integrated on Gauss-Legendre panels of at most 0.25 time units
 (:data:`models.harvesting.QUAD_PANEL`): a longer horizon takes over 4e7 of them (minutes)."""
+_MIN_CROSSING = 1e-12
+"""An agent takes at least this many time units to cross the space's larger side: a faster one
+would have its event times lost to rounding (or overflow its velocity)."""
 _MAX_COORDINATE = 1e30
 """The space's coordinates are at most this in magnitude, so that the objective's normalizers
 (Section 4.1.7: M_R grows like the fourth power of the sides) stay finite."""
@@ -277,6 +280,12 @@ def _range(value: object, where: str, n_agents: int, space: _Space) -> float | t
 def _rate(value: float | tuple[float, ...], where: str) -> float | tuple[float, ...]:
     return _bounded(value, where, 0.0, _MAX_RATE,
                     "a faster rate leaves the queues (4.5)-(4.9) no numerical precision")
+
+
+def _speed(value: object, where: str, space: _Space) -> float:
+    return _bounded(_positive(value, where), where, 0.0, space.scale / _MIN_CROSSING,
+                    f"it would cross the space in under {_MIN_CROSSING:g} time units, where event "
+                    f"times are lost to rounding")
 
 
 def _fmt(point: Sequence[float]) -> str:
@@ -466,7 +475,7 @@ def _agent(value: object, where: str, kind: str, space: _Space,
            base: BaseSpec | None) -> AgentSpec:
     table = _fields(value, where, _AGENT_KEYS)
     start = _inside(table["start"], f"{where}.start", space) if "start" in table else None
-    speed = _positive(table.get("speed", 1.0), f"{where}.speed")
+    speed = _speed(table.get("speed", 1.0), f"{where}.speed", space)
     if kind == "harvesting":
         deliver_rate = _positive(_required(table, "deliver_rate", where), f"{where}.deliver_rate")
     else:
@@ -544,7 +553,7 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
 def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
     """A looping tour so short that reaching the horizon takes more than
     :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart), or a closed curve
-    flown more laps than that (e.g. at speed 1e30), is an error, not a hang: their crossings are
+    flown more laps than that (e.g. at speed 1e12), is an error, not a hang: their crossings are
     laid out lap by lap. A loop of length 0 stays put."""
     motion = agent.motion
     if isinstance(motion, WaypointsSpec):

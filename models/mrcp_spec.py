@@ -28,6 +28,7 @@ from models.mission import (
     _seed,
     _show,
     _space,
+    _speed,
     _table,
     _tables,
 )
@@ -148,7 +149,7 @@ def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
     fails = table.get("fails")
     return RewardAgentSpec(
         start=_inside(_required(table, "start", where), f"{where}.start", space),
-        speed=_positive(table.get("speed", 1.0), f"{where}.speed"),
+        speed=_speed(table.get("speed", 1.0), f"{where}.speed", space),
         sensing=None if sensing is None else _positive(sensing, f"{where}.sensing"),
         fails=None if fails is None else _nonnegative(fails, f"{where}.fails"))
 

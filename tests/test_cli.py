@@ -150,6 +150,21 @@ def test_a_failing_experiment_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_run_that_cannot_go_on_is_a_one_line_error(tmp_path, capsys, tiny, monkeypatch):
+    """A mission that passes validation but whose run stops (SimulationError: Zeno behaviour, a
+    guard too steep for floats) exits 2 with one line and writes nothing."""
+    import models.simulate
+    from des.errors import SimulationError
+
+    def stopped(*args, **kwargs):
+        raise SimulationError("Zeno behaviour: more than 10000 events at t = 0.0")
+
+    monkeypatch.setattr(models.simulate, "simulate", stopped)
+    assert main(["simulate", str(tiny), "--out", str(tmp_path / "new" / "out")]) == 2
+    one_error_line(capsys, "the run cannot go on: Zeno behaviour")
+    assert not (tmp_path / "new").exists()
+
+
 def test_list_names_the_cases(capsys):
     assert main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()

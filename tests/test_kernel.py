@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from des import quadrature
+from des.errors import SimulationError
 from des.events import Event
 from des.kernel import Simulation
 from des.rng import RandomStreams
@@ -238,7 +239,7 @@ class TestFirstRoot:
         # the first root is 1e-15 past t0, under the spacing of floats there, and no bracket
         # closes: an error, not 100000 steps that cannot move t
         t0 = 21.133773991121295
-        with pytest.raises(RuntimeError, match="too steep"):
+        with pytest.raises(SimulationError, match="too steep"):
             first_root(lambda t: 1.23 - 1e15 * (t - t0), lambda t: -1e15, t0, t0 + 1.0, 1.8e30,
                        gtol=1e-13, xtol=5e-11)
 
@@ -612,7 +613,7 @@ def test_zeno_behaviour_is_stopped():
     sim = Simulation(10.0, lambda e: {"Z"}, None, lambda e: 0)
     holder.append(sim)
     sim.add("Z", _Zeno(holder))
-    with pytest.raises(RuntimeError, match="Zeno"):
+    with pytest.raises(SimulationError, match="Zeno"):
         sim.run()
     assert len(sim.trace.events) <= Simulation.MAX_EVENTS_AT_ONE_INSTANT + 1
 

@@ -520,7 +520,7 @@ BAD_CASES = {
                                       "agents[0].deliver_rate", "precision"),
     "curve flown too many laps": (
         edit("deliver_rate = 500\nmotion = { kind = \"ellipse\"",
-             "speed = 1e30\ndeliver_rate = 500\nmotion = { kind = \"ellipse\""),
+             "speed = 1e12\ndeliver_rate = 500\nmotion = { kind = \"ellipse\""),
         "agents[1].motion", "laps, more than 1000000"),
     "arrival rate beyond precision": (edit('"constant", rate = 0.5', '"constant", rate = 1e308'),
                                       "targets[0].arrival.rate", "precision"),
@@ -530,6 +530,8 @@ BAD_CASES = {
                                       "M_X"),
     "too many breakpoints": (edit("period = 2 }", "period = 1e-12 }"), "targets[2].arrival.period",
                              "breakpoints"),
+    "speed beyond resolution": (edit("speed = 2\n", "speed = 1e300\n"), "agents[0].speed",
+                                "lost to rounding"),
     "horizon too long": (edit("horizon = 20", "horizon = 1e30"), "horizon", "reasonable time"),
     "space too large": (edit("space = [[0, 10], [0, 10]]", "space = [[0, 1e308], [0, 10]]"),
                         "space[0][1]", "overflow"),

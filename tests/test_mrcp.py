@@ -60,6 +60,7 @@ def edit(path: str, value):
      "arrivals.reward", "lo <= hi"),
     ("q", 0.5, "q", "unknown key"),
     ("targets", 3.5, "targets", "must be an array"),
+    ("agents.0.speed", 1e308, "agents[0].speed", "lost to rounding"),
     ("targets.0.deadline", 1e-320, "targets[0].deadline", "travel cost (2.18) divides by it"),
     ("arrivals", {"rate": 0.02, "reward": [1, 2], "deadline": [10, 20], "until": 1e30},
      "arrivals.rate", "2e+28 targets on average"),
