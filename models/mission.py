@@ -273,8 +273,9 @@ def _bounded(value: float | tuple[float, ...], where: str, low: float, high: flo
 
 
 def _range(value: object, where: str, n_agents: int, space: _Space) -> float | tuple[float, ...]:
-    return _bounded(_per_agent(value, where, n_agents), where, _MIN_RANGE * space.scale, math.inf,
-                    f"a range under {_MIN_RANGE:g} of the space's larger side is numerically zero")
+    return _bounded(_per_agent(value, where, n_agents), where, _MIN_RANGE * space.scale, _MAX_COORDINATE,
+                    f"a range under {_MIN_RANGE:g} of the space's larger side is numerically zero, "
+                    f"one over {_MAX_COORDINATE:g} overflows its square in the crossing times")
 
 
 def _rate(value: float | tuple[float, ...], where: str) -> float | tuple[float, ...]:
@@ -399,11 +400,11 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
             points=tuple(_inside(p, f"{where}.points[{k}]", space) for k, p in enumerate(points)),
             loop=loop)
     if kind == "ellipse":
-        return _ellipse(table, where)
+        return _ellipse(table, where, space)
     if kind == "ellipses":
         items = _tables(_required(table, "ellipses", where), f"{where}.ellipses")
         ellipses = tuple(_ellipse(_fields(item, f"{where}.ellipses[{k}]", _ELLIPSE_KEYS),
-                                  f"{where}.ellipses[{k}]") for k, item in enumerate(items))
+                                  f"{where}.ellipses[{k}]", space) for k, item in enumerate(items))
         return EllipseSequenceSpec(ellipses, _nonnegative(table.get("multiplier", 1.0),
                                                           f"{where}.multiplier"))
     frequency = _positive_pair(_required(table, "frequency", where), f"{where}.frequency")
@@ -423,10 +424,14 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
     return FourierSpec(frequency=frequency, **series)
 
 
-def _ellipse(table: Mapping[str, Any], where: str) -> EllipseSpec:
-    """An ellipse (4.70) from its table: center, axes (positive), orientation (default 0)."""
-    return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"),
-                       axes=_positive_pair(_required(table, "axes", where), f"{where}.axes"),
+def _ellipse(table: Mapping[str, Any], where: str, space: _Space) -> EllipseSpec:
+    """An ellipse (4.70) from its table: center, axes (positive, not numerically zero against
+    the space: at an axis' end the curve's speed |x_rho| is the other axis), orientation
+    (default 0)."""
+    axes = _positive_pair(_required(table, "axes", where), f"{where}.axes")
+    _bounded(axes, f"{where}.axes", _MIN_RANGE * space.scale, math.inf,
+             f"an axis under {_MIN_RANGE:g} of the space's larger side is numerically zero")
+    return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"), axes=axes,
                        orientation=_number(table.get("orientation", 0.0), f"{where}.orientation"))
 
 
@@ -541,6 +546,10 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
         _check_a5(targets, base, n_agents)
     agents = tuple(_agent(item, f"agents[{j}]", kind, space, base)
                    for j, item in enumerate(agent_tables))
+    crossing = space.scale / max(agent.speed for agent in agents)
+    _bounded(horizon, "horizon", _MIN_RANGE * crossing, math.inf,
+             f"a horizon under {_MIN_RANGE:g} of the time the fastest agent takes to cross the "
+             f"space ({crossing:.3g}) is numerically zero")
     for j, agent in enumerate(agents):
         _check_loop(agent, horizon, f"agents[{j}].motion")
     extra = dict(_table(table.get("extra", {}), "extra"))

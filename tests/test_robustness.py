@@ -7,6 +7,7 @@ or its key removed."""
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from pathlib import Path
@@ -52,7 +53,7 @@ def mutated(draw):
         elif how <= 3 and isinstance(value, (int, float)) and not isinstance(value, bool):
             parent[path[-1]] = value * draw(st.sampled_from(SCALES))  # valid but extreme, mostly
         else:
-            parent[path[-1]] = draw(st.sampled_from(REPLACEMENTS))
+            parent[path[-1]] = copy.deepcopy(draw(st.sampled_from(REPLACEMENTS)))  # no shared lists
     return data
 
 
@@ -75,7 +76,9 @@ def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
         assume(mission.arrivals.rate * span <= 50)
     event(f"runs: {mission.kind}")
     if mission.kind == "mrcp":
-        assert run_mrcp(mission, Crh(lookahead=2)).summary["mission_time"] >= 0.0
+        summary = run_mrcp(mission, Crh(lookahead=2)).summary
+        assert math.isfinite(summary["total_reward"]) and summary["total_reward"] >= 0.0
+        assert 0 <= summary["collected"] <= summary["targets"]
         return
     summary = simulate(mission, seed=0, plot_samples=0).summary
     assert math.isfinite(summary["J"])
