@@ -1,9 +1,9 @@
 """Mutated example missions: each is either rejected with a one-line MissionError naming a field,
 or it simulates to the end with the conservation law X + Z + Y = X(0) + arrivals intact (an
-MRCP mission: its controller runs to mission-end). The mutations are the ones that found the
-bugs this guards against: a value scaled far from its own (a collect rate 1e6 times larger
-froze the root finder), replaced by a negative, zero, huge, tiny, non-finite or mistyped one,
-or its key removed."""
+MRCP mission: its controller runs to mission-end), with no overflow or invalid value on the
+way. The mutations are the ones that found the bugs this guards against: a value scaled far
+from its own (a collect rate 1e6 times larger froze the root finder), replaced by a negative,
+zero, huge, tiny, non-finite or mistyped one, or its key removed."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
@@ -57,6 +58,7 @@ def mutated(draw):
     return data
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # no overflow or invalid value on the way
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=mutated())
 def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
