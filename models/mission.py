@@ -418,9 +418,10 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
             raise MissionError(f"{where}.{phases}",
                                f"needs one phase per amplitude in {amplitudes} "
                                f"({len(series[amplitudes])}), got {len(series[phases])}")
-    if not any(series["a"] + series["b"]):
-        raise MissionError(where, "has zero length (every amplitude in a and b is 0): a curve "
-                                  "flown at constant speed needs one")
+    if max(abs(x) for x in series["a"] + series["b"]) < _MIN_RANGE * space.scale:
+        raise MissionError(where, f"has numerically zero length (every amplitude in a and b is "
+                                  f"under {_MIN_RANGE:g} of the space's larger side): a curve flown "
+                                  f"at constant speed needs one")
     return FourierSpec(frequency=frequency, **series)
 
 

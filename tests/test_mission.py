@@ -298,7 +298,8 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
             "b": [draw(amplitude) * 0.18 * size / ny for _ in range(ny)],
             "phase_x": [draw(phase) for _ in range(nx)],
             "phase_y": [draw(phase) for _ in range(ny)]}
-        assume(any(agent["motion"]["a"] + agent["motion"]["b"]))  # a curve of length 0 is an error
+        amplitudes = agent["motion"]["a"] + agent["motion"]["b"]
+        assume(max(map(abs, amplitudes)) >= 1e-7 * size)  # the larger side is <= 100 size: 1e-9 of it
         if kind == "collection":
             agent["start"] = at(draw(middle), draw(middle))  # the anchor (4.75)
         elif draw(st.booleans()):
@@ -468,8 +469,8 @@ BAD_CASES = {
     "ellipse leaves": (edit("axes = [4, 1]", "axes = [4, 6]"), "agents[1].motion",
                        "leaves the space"),
     "fourier leaves": (edit("b = [0.8]", "b = [1.2]"), "agents[2].motion", "leaves the space"),
-    "fourier of length 0": (edit("a = [1.5], b = [0.8]", "a = [0.0], b = [0]"), "agents[2].motion",
-                            "zero length"),
+    "fourier of length 0": (edit("a = [1.5], b = [0.8]", "a = [0.0], b = [1e-320]"), "agents[2].motion",
+                            "numerically zero length"),
     "unknown motion kind": (edit('"ellipse"', '"circle"'), "agents[1].motion.kind", "circle"),
     "unknown arrival kind": (edit('"poisson"', '"gamma"'), "targets[1].arrival.kind", "gamma"),
     "unknown mission kind": (edit('kind = "harvesting"', 'kind = "patrol"'), "kind",
