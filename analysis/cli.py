@@ -480,15 +480,17 @@ def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
     """``--engine`` and ``--dt``, checked together: the time engine needs a step, at most
     :data:`des.timestep.MAX_STEPS` of them over the mission's horizon; the event engine takes
     none."""
-    from des.timestep import MAX_STEPS, steps
+    from des.timestep import steps
 
     if args.engine == "time" and args.dt is None:
         raise UsageError("--dt: required with --engine time (a time step > 0)")
     if args.engine == "event" and args.dt is not None:
         raise UsageError("--dt: only applies to --engine time")
-    if args.engine == "time" and steps(mission.horizon, args.dt) > MAX_STEPS:
-        raise UsageError(f"--dt: {args.dt!r} takes {steps(mission.horizon, args.dt):.3g} steps over "
-                         f"the horizon {mission.horizon!r}, more than {MAX_STEPS:.0e}")
+    if args.engine == "time":
+        try:
+            steps(mission.horizon, args.dt)
+        except ValueError as exc:  # "dt: ... more than 1e+07"
+            raise UsageError(f"--{exc}") from None
     return args.engine, args.dt
 
 

@@ -22,8 +22,15 @@ MAX_STEPS = 10**7
 
 
 def steps(horizon: float, dt: float) -> int:
-    """The number of steps of :func:`run_fixed_step` over [0, horizon]."""
-    return int(np.ceil(horizon / dt - 1e-9))
+    """The number of steps of :func:`run_fixed_step` over [0, horizon]; ValueError if dt is not
+    positive or the steps are more than :data:`MAX_STEPS`."""
+    if not dt > 0.0:
+        raise ValueError(f"dt: must be positive, got {dt}")
+    n = int(np.ceil(horizon / dt - 1e-9))
+    if n > MAX_STEPS:
+        raise ValueError(f"dt: {dt!r} takes {n:.3g} steps over the horizon {horizon!r}, "
+                         f"more than {MAX_STEPS:.0e}")
+    return n
 
 
 class Steppable(Protocol):
@@ -35,12 +42,7 @@ def run_fixed_step(
 ) -> Trace:
     """Step ``model`` over [0, horizon] with steps of ``dt`` (the last one shortened);
     ``on_step(t)`` is called before each step (e.g. to sample the state for plots)."""
-    if not dt > 0.0:
-        raise ValueError(f"dt: must be positive, got {dt}")
     n = steps(horizon, dt)
-    if n > MAX_STEPS:
-        raise ValueError(f"dt: {dt!r} takes {n:.3g} steps over the horizon {horizon!r}, "
-                         f"more than {MAX_STEPS:.0e}")
     trace = Trace()
     for k in range(n):
         t = k * dt

@@ -447,14 +447,15 @@ def _check_closes(frequency: Point, where: str) -> None:
 
 
 def _check_curve_inside(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec, anchor: Point,
-                        where: str, space: _Space) -> None:
+                        where: str, space: _Space) -> float:
     """A closed curve must stay in the space: the ellipse by its exact extents, the Fourier
     curve at _FOURIER_SAMPLES points of one period; an ellipse sequence ellipse by ellipse (its
-    legs join points of the space to the base, so the convex space holds them)."""
+    legs join points of the space to the base, so the convex space holds them). Returns the
+    curve's larger extent, width or height (summed over a sequence's ellipses): a lap is at
+    least twice as long."""
     if isinstance(motion, EllipseSequenceSpec):
-        for k, ellipse in enumerate(motion.ellipses):
-            _check_curve_inside(ellipse, anchor, f"{where}.ellipses[{k}]", space)
-        return
+        return sum(_check_curve_inside(ellipse, anchor, f"{where}.ellipses[{k}]", space)
+                   for k, ellipse in enumerate(motion.ellipses))
     tolerance = _CURVE_TOLERANCE * space.scale
     if isinstance(motion, EllipseSpec):
         (A, B), (a, b), phi = motion.center, motion.axes, motion.orientation
@@ -465,7 +466,7 @@ def _check_curve_inside(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec,
             raise MissionError(where, f"leaves the space {space}: the ellipse spans "
                                       f"x in {_fmt((A - half_x, A + half_x))}, "
                                       f"y in {_fmt((B - half_y, B + half_y))}")
-        return
+        return 2.0 * max(half_x, half_y)
     curve = curve_shape(motion, anchor)
     rho = np.arange(_FOURIER_SAMPLES) * (curve.period / _FOURIER_SAMPLES)
     x, y = curve.point(rho).T
@@ -475,10 +476,11 @@ def _check_curve_inside(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec,
         k = int(np.argmax(outside))
         raise MissionError(where, f"leaves the space {space}: reaches {_fmt((x[k], y[k]))} "
                                   f"at rho = {rho[k]:.10g}")
+    return float(max(np.ptp(x), np.ptp(y)))
 
 
-def _agent(value: object, where: str, kind: str, space: _Space,
-           base: BaseSpec | None) -> AgentSpec:
+def _agent(value: object, where: str, kind: str, space: _Space, base: BaseSpec | None,
+           horizon: float) -> AgentSpec:
     table = _fields(value, where, _AGENT_KEYS)
     start = _inside(table["start"], f"{where}.start", space) if "start" in table else None
     speed = _speed(table.get("speed", 1.0), f"{where}.speed", space)
@@ -503,7 +505,12 @@ def _agent(value: object, where: str, kind: str, space: _Space,
     else:
         x0, y0 = curve_shape(motion, (0.0, 0.0)).point(0.0)
         origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
-    _check_curve_inside(motion, origin, f"{where}.motion", space)
+    extent = _check_curve_inside(motion, origin, f"{where}.motion", space)
+    laps = horizon * speed / (2.0 * extent) if extent > 0.0 else 0.0
+    if laps > MAX_LOOP_LEGS:  # the crossings are laid out lap by lap: an error, not a hang
+        raise MissionError(f"{where}.motion", f"flying the curve until the horizon at speed "
+                                              f"{speed!r} takes at least {laps:.3g} laps, more "
+                                              f"than {MAX_LOOP_LEGS}")
     if start is None:
         start = origin
     elif math.dist(start, origin) > _CURVE_TOLERANCE * space.scale:
@@ -545,14 +552,14 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
                     for i, item in enumerate(_tables(_required(table, "targets", ""), "targets")))
     if kind == "harvesting" and base is not None:
         _check_a5(targets, base, n_agents)
-    agents = tuple(_agent(item, f"agents[{j}]", kind, space, base)
+    agents = tuple(_agent(item, f"agents[{j}]", kind, space, base, horizon)
                    for j, item in enumerate(agent_tables))
     crossing = space.scale / max(agent.speed for agent in agents)
     _bounded(horizon, "horizon", _MIN_RANGE * crossing, math.inf,
              f"a horizon under {_MIN_RANGE:g} of the time the fastest agent takes to cross the "
              f"space ({crossing:.3g}) is numerically zero")
     for j, agent in enumerate(agents):
-        _check_loop(agent, horizon, f"agents[{j}].motion")
+        _check_loop(agent, horizon, f"agents[{j}].motion.points")
     extra = dict(_table(table.get("extra", {}), "extra"))
     return MissionSpec(kind=kind, horizon=horizon,
                        space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
@@ -562,34 +569,15 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
 
 def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
     """A looping tour so short that reaching the horizon takes more than
-    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart), or a closed curve
-    flown more laps than that (e.g. at speed 1e12), is an error, not a hang: their crossings are
-    laid out lap by lap. A loop of length 0 stays put."""
+    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart) is an error, not a
+    hang; a loop of length 0 stays put. (Closed curves get the same bound on laps, :func:`_agent`.)"""
     motion = agent.motion
-    if isinstance(motion, WaypointsSpec):
-        legs = loop_legs(motion.points, agent.speed, horizon) if motion.loop else 0.0
-        if legs > MAX_LOOP_LEGS:
-            raise MissionError(f"{where}.points", f"the loop is so short that flying it until the "
-                                                  f"horizon takes {legs:.3g} legs, more than "
-                                                  f"{MAX_LOOP_LEGS} legs")
+    if not (isinstance(motion, WaypointsSpec) and motion.loop):
         return
-    length = _lap_length(motion, agent.start)
-    laps = horizon * agent.speed / length if length > 0.0 else 0.0
-    if laps > MAX_LOOP_LEGS:
-        raise MissionError(where, f"flying the curve until the horizon at speed {agent.speed!r} "
-                                  f"takes {laps:.3g} laps, more than {MAX_LOOP_LEGS}")
-
-
-def _lap_length(motion: EllipseSpec | FourierSpec | EllipseSequenceSpec, anchor: Point) -> float:
-    """At most the length of one lap (one cycle of an ellipse sequence): the polygon through
-    _FOURIER_SAMPLES points of each curve."""
-    shapes = motion.ellipses if isinstance(motion, EllipseSequenceSpec) else (motion,)
-    length = 0.0
-    for shape in shapes:
-        curve = curve_shape(shape, anchor)
-        points = curve.point(np.arange(_FOURIER_SAMPLES + 1) * (curve.period / _FOURIER_SAMPLES))
-        length += float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-    return length
+    legs = loop_legs(motion.points, agent.speed, horizon)
+    if legs > MAX_LOOP_LEGS:
+        raise MissionError(where, f"the loop is so short that flying it until the horizon takes "
+                                  f"{legs:.3g} legs, more than {MAX_LOOP_LEGS} legs")
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:
