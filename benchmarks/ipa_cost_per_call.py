@@ -32,7 +32,7 @@ def main() -> int:
             repeats = max(3, 20000 // n)
             start = time.perf_counter()
             for _ in range(repeats):
-                motion._rho_memo = None  # a fresh solve each time
+                motion._rho_memo.clear()  # a fresh solve each time
                 motion.rho(t)
             middle = time.perf_counter()
             for _ in range(repeats):

@@ -122,7 +122,7 @@ class CellTable:
 
     def _locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell index of each x and its reference coordinate in [-1, 1]."""
-        k = np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.half.size - 1)
+        k = np.minimum(np.maximum(np.searchsorted(self.edges, x, side="right") - 1, 0), self.half.size - 1)
         return k, (x - self.mid[k]) / self.half[k]
 
     def both(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,13 +146,12 @@ class CellTable:
 def legendre_basis(y: np.ndarray, degree: int) -> np.ndarray:
     """P_0(y), ..., P_degree(y) by the three-term recurrence, shape (len(y), degree + 1) (what
     numpy's legvander returns, without its per-call overhead)."""
-    out = np.empty((degree + 1, y.size))  # rows contiguous for the recurrence
-    out[0] = 1.0
-    if degree:
-        out[1] = y
+    y = np.asarray(y, float).ravel()
+    x = float(y[0]) if y.size == 1 else y  # one point: the recurrence on floats, not 1-arrays
+    rows = [x * 0.0 + 1.0, x]
     for n in range(1, degree):
-        out[n + 1] = ((2 * n + 1) / (n + 1)) * y * out[n] - (n / (n + 1)) * out[n - 1]
-    return out.T
+        rows.append(((2 * n + 1) / (n + 1)) * x * rows[n] - (n / (n + 1)) * rows[n - 1])
+    return np.array(rows[: degree + 1], dtype=float).reshape(degree + 1, y.size).T
 
 
 def running(

@@ -155,6 +155,7 @@ class Motion(ABC):
         return (ts - a) - self.distance_integral(w, a, ts) / r
 
 
+EPS = float(np.finfo(float).eps)
 MAX_LOOP_LEGS = 1_000_000
 """A waypoint loop is laid out leg by leg up to the horizon: at most this many legs."""
 
@@ -479,11 +480,12 @@ class CurveMotion(Motion):
 
     CELLS_PER_DEGREE = 256
     ARC_ORDER = 10
+    RHO_MEMO = 8
 
     def __init__(self, shape: CurveShape, speed: float) -> None:
         self.shape = shape
         self.speed = float(speed)
-        self._rho_memo: tuple[bytes, np.ndarray] | None = None
+        self._rho_memo: dict[bytes, np.ndarray] = {}
         cells = self.CELLS_PER_DEGREE * max(1, shape.degree)
         self._edges = np.linspace(0.0, shape.period, cells + 1)
         self._arc = quadrature.CellTable(lambda rho: np.linalg.norm(shape.tangent(rho), axis=-1), self._edges,
@@ -541,30 +543,32 @@ class CurveMotion(Motion):
         return self._arc(rho)
 
     def rho(self, t: np.ndarray) -> np.ndarray:
-        """rho(t) within the current lap, in [0, period) (read-only; the last call is memoized,
-        as a position and its gradient are usually asked at the same times)."""
+        """rho(t) within the current lap, in [0, period) (read-only; the last RHO_MEMO calls are
+        memoized, as positions, velocities and gradients are usually asked at the same times)."""
         t = np.asarray(t, float)
         key = t.tobytes() + bytes(str(t.shape), "ascii")
-        if self._rho_memo is not None and self._rho_memo[0] == key:
-            return self._rho_memo[1]
+        if key in self._rho_memo:
+            return self._rho_memo[key]
         s = np.mod(self.speed * t, self.length)
-        k = np.clip(np.searchsorted(self._S, s, side="right") - 1, 0, self._edges.size - 2)
+        k = np.minimum(np.maximum(np.searchsorted(self._S, s, side="right") - 1, 0), self._edges.size - 2)
         e0, e1 = self._edges[k], self._edges[k + 1]
         # start: the cubic Hermite interpolant of the inverse rho(S), slopes 1 / |x_rho| at the edges
         dS = self._S[k + 1] - self._S[k]
         u = (s - self._S[k]) / dS
         rho = (e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u)
                + dS * u * (1.0 - u) * ((1.0 - u) / self._edge_speed[k] - u / self._edge_speed[k + 1]))
-        rho = np.clip(rho, e0, e1)
-        tol = 4.0 * np.finfo(float).eps * self.length
+        rho = np.minimum(np.maximum(rho, e0), e1)
+        tol = 4.0 * EPS * self.length
         for _ in range(6):  # quadratic convergence: one step, then the check, from the Hermite start
             S, speed = self._arc.both(rho)
             err = S - s
             if np.all(np.abs(err) <= tol):
                 break
-            rho = np.clip(rho - err / speed, e0, e1)
+            rho = np.minimum(np.maximum(rho - err / speed, e0), e1)
         rho.setflags(write=False)
-        self._rho_memo = (key, rho)
+        if len(self._rho_memo) >= self.RHO_MEMO:
+            del self._rho_memo[next(iter(self._rho_memo))]  # the oldest
+        self._rho_memo[key] = rho
         return rho
 
     def position(self, t):
