@@ -194,3 +194,16 @@ def test_arc_length_and_its_gradient_match_adaptive_quadrature(shape):
     laps = np.floor(t / motion.lap_time)
     np.testing.assert_allclose(motion._arc_to(motion.rho(t)) + laps * motion.length, 0.8 * t, rtol=0, atol=1e-13 * motion.length)
 
+
+
+def test_the_phase_memo_returns_what_a_fresh_solve_does():
+    # more distinct time arrays than the memo holds, asked in an interleaved order, some of
+    # them twice: every answer equals that of a new motion, which has nothing memoized
+    shape = FourierCurve((1.0, 1.0), (2.5, 0.6), (2.2, 0.4), (0.3, 1.1), (2.0, 0.2), (5.0, 5.0))
+    motion = CurveMotion(shape, 0.8)
+    rng = np.random.default_rng(5)
+    times = [rng.uniform(0.0, 50.0, n) for n in (1, 1, 3, 7, 1, 24, 2, 5, 1, 9, 4, 1)]
+    order = list(range(len(times))) + [0, 11, 3, 0, 6, 10, 1, 1, 8]
+    for k in order:
+        np.testing.assert_array_equal(motion.rho(times[k]), CurveMotion(shape, 0.8).rho(times[k]))
+    assert len(motion._rho_memo) <= CurveMotion.RHO_MEMO

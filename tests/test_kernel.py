@@ -377,6 +377,15 @@ class TestQuadrature:
         np.testing.assert_allclose(table.both(x)[1][:, 0], p(x), rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(table.at_edges[:, 0], P(edges) - P(-1.0), rtol=0, atol=1e-12 * scale)
 
+    @settings(max_examples=60, deadline=None)
+    @given(y=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=12), degree=st.integers(0, 12))
+    def test_legendre_basis_is_numpy_s_and_one_point_gives_the_same_bits(self, y, degree):
+        y = np.array(y)
+        basis = quadrature.legendre_basis(y, degree)
+        np.testing.assert_allclose(basis, np.polynomial.legendre.legvander(y, degree), rtol=0, atol=1e-14)
+        for k in range(y.size):  # the float recurrence of one point against the array one
+            np.testing.assert_array_equal(quadrature.legendre_basis(y[k:k + 1], degree), basis[k:k + 1])
+
     def test_cell_table_of_a_smooth_function_is_exact_to_rounding(self):
         table = quadrature.CellTable(np.cos, np.linspace(0.0, 10.0, 201), 10)
         x = np.random.default_rng(2).uniform(0.0, 10.0, 500)
