@@ -184,11 +184,13 @@ def interpolate(
     """At the points ``x`` in [a, b], the interpolant of the panel of :func:`nodes` (a, b, ...)
     holding each point, through the ``values`` at that panel's nodes (shape (n, ...)); returns
     shape (len(x), ...). For a quantity smooth on the panels, as exact as the rule itself, with
-    no new evaluation (e.g. at the nodes of a finer grading of the end panels)."""
+    no new evaluation (e.g. at the nodes of a finer grading of the end panels). On a mode so
+    short that an end panel rounds to zero width its nodes are one time: there y = 0."""
     values = np.asarray(values, dtype=float)
     edges = _edges(a, b, max_panel, levels)
-    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
-    y = (x - 0.5 * (edges[k] + edges[k + 1])) / (0.5 * (edges[k + 1] - edges[k]))
+    k = np.minimum(np.maximum(np.searchsorted(edges, x, side="right") - 1, 0), edges.size - 2)
+    half = 0.5 * (edges[k + 1] - edges[k])
+    y = np.where(half > 0.0, (x - 0.5 * (edges[k] + edges[k + 1])) / np.where(half > 0.0, half, 1.0), 0.0)
     cells, which = np.unique(k, return_inverse=True)
     f = values.reshape((edges.size - 1, order) + values.shape[1:])[cells]
     coef = np.einsum("ml,cl...->cm...", _to_legendre(order), f)

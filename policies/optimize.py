@@ -75,7 +75,8 @@ class OptimizeResult:
     ``mission`` / ``theta``: the best evaluated iterate (lowest J); ``best_iteration`` its row
     in ``history`` (one row per evaluated iterate, columns :data:`HISTORY_COLUMNS`; ``step`` is
     the length of the move taken from that iterate, 0 on the last row); ``stopped``: why the
-    loop ended (``"iterations"``, ``"tolerance"``, ``"no feasible step"``, ``"zero gradient"``).
+    loop ended (``"iterations"``, ``"tolerance"``, ``"no feasible step"``, ``"zero gradient"``,
+    ``"non-finite gradient"``: a numerical failure of the estimator, not a stationary point).
     """
 
     mission: MissionSpec
@@ -186,8 +187,8 @@ def optimize(
             stopped = "tolerance"
             _report(progress, row)
             break
-        if not (norm > 0.0 and math.isfinite(norm)):
-            stopped = "zero gradient"
+        if not math.isfinite(norm) or norm == 0.0:
+            stopped = "zero gradient" if norm == 0.0 else "non-finite gradient"
             _report(progress, row)
             break
         proposal = theta - nu * L * grad / norm

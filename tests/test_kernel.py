@@ -360,6 +360,21 @@ class TestQuadrature:
         panel = quadrature.nodes(a, b, 0.25)[0]
         np.testing.assert_allclose(quadrature.interpolate(g(panel), a, b, 0.25, fine), g(fine), rtol=0, atol=1e-12)
 
+    def test_interpolate_on_a_mode_whose_end_panels_round_to_zero_width(self):
+        """A mode 1e-9 long at t = 10: the deepest graded panels are narrower than a float's
+        spacing there, so some edges coincide. The interpolant stays finite and exact (a
+        zero-width panel's nodes are one time; an optimizer's iterate hit this and got NaN)."""
+        a = 10.0
+        b = a + 1e-9
+        edges = quadrature._edges(a, b, 0.25, quadrature.GRADING_LEVELS)
+        assert np.any(np.diff(edges) == 0.0)
+        f = lambda u: np.stack((np.cos(u), np.sin(u)), axis=-1)  # noqa: E731  (a position, say)
+        t, _ = quadrature.nodes(a, b, 0.25)
+        x = np.append(quadrature.nodes(a, b, 0.25, levels=24)[0], [a, b])
+        # (panels a few floats wide hold node times rounded together: the interpolant through
+        # them is good to ~1e-12, not to rounding, which a time integral over them never sees)
+        np.testing.assert_allclose(quadrature.interpolate(f(t), a, b, 0.25, x), f(x), rtol=0, atol=1e-11)
+
     @settings(max_examples=60, deadline=None)
     @given(
         coefs=st.lists(st.floats(-3, 3), min_size=1, max_size=8),

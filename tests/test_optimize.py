@@ -86,6 +86,14 @@ def test_optimizer_decreases_J_with_one_row_per_iteration(family):
     assert J.summary["J"] == result.J_best
 
 
+def test_a_non_finite_gradient_stops_the_descent_under_its_own_name(monkeypatch):
+    # a numerical failure of the estimator must not read as a stationary point ("zero gradient")
+    from policies.ipa import IPAEstimator
+    monkeypatch.setattr(IPAEstimator, "gradient", lambda self: np.full(self.P, np.nan))
+    result = optimize(starting_mission(small(), "ellipse"), iterations=5)
+    assert result.stopped == "non-finite gradient" and len(result.history) == 1
+
+
 def test_a_rejected_iterate_restarts_from_the_best_with_half_the_step_and_an_improving_one_doubles_it():
     start = starting_mission(small(), "ellipse")
     result = optimize(start, iterations=14, step=0.3, decay=1e9, tol=0.0, reject=True)  # big steps overshoot
