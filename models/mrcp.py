@@ -280,10 +280,12 @@ class MrcpSystem:
 
     def set_alarm(self, t: float, kind: str) -> None:
         """Command: publish an event ``kind`` (one of :data:`ALARM_KINDS`) at time t, replacing
-        any pending alarm; the controller's action horizon."""
+        any pending alarm; the controller's action horizon. It fires after now even if t is not
+        (an H_k below the float spacing of now, as at coincident targets): at now it would
+        re-trigger the decision that set it in the same state, and time would not advance."""
         if kind not in ALARM_KINDS:
             raise ValueError(f"alarm kind: must be one of {ALARM_KINDS}, got {kind!r}")
-        self._alarm = (max(t, self.now), kind)
+        self._alarm = (max(t, math.nextafter(self.now, math.inf)), kind)
         self.replan({"alarm"})
 
     _alarm: tuple[float, str] | None = None
@@ -347,7 +349,9 @@ class MrcpSystem:
     def predict_mission(self) -> tuple[float, Event] | None:
         if self.ended:
             return None
-        t = self.now if self.complete() else self.T
+        # also over when every agent has failed: nothing more can be collected (and a
+        # time-driven controller's alarms would run an open-ended mission forever)
+        t = self.now if self.complete() or (self.mode == _FAILED).all() else self.T
         return (t, Event(t, "mission-end", None, None, False)) if np.isfinite(t) else None
 
     # -- bookkeeping ------------------------------------------------------------------------------

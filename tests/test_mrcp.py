@@ -117,6 +117,31 @@ def test_deadline_ends_the_mission_and_failure_stops_an_agent():
     assert run.summary["tours"][1] == []
 
 
+@pytest.mark.parametrize("replan", ["event", "time"])
+def test_the_mission_ends_when_its_last_agent_fails(replan):
+    # open-ended, targets left: the time-driven controller's alarms used to run it forever
+    data = edit("agents.0.fails", 3.0)
+    params = {"replan": "time", "period": 0.5} if replan == "time" else {}
+    controller = Crh(**params)
+    run = run_mrcp(mission_from_dict(data), controller)
+    assert run.events["kind"].tolist()[-1] == "mission-end" and run.summary["mission_time"] == 3.0
+    assert not run.summary["complete"] and run.summary["collected"] < 2 and controller.replans < 10
+
+
+def test_coincident_targets_of_different_radii_are_all_collected():
+    # reaching the largest circle set the horizon alarm a rounding before the collection; the
+    # next H_k (2.12), ~1e-17, did not advance the clock and the decisions repeated (Zeno)
+    at = [0.5794170465580705, 0.11095312521856071]
+    data = {"kind": "mrcp", "space": [[0, 1], [0, 1]], "base": {"position": [0.5, 0.5]},
+            "targets": [{"position": at, "reward": 1.0, "deadline": 1.0},
+                        {"position": at, "reward": 1.0, "deadline": 3.0, "radius": 0.0463218983082269},
+                        {"position": at, "reward": 7.0, "deadline": 1.0, "radius": 0.024751145241242386}],
+            "agents": [{"start": [0.5, 0.5]}]}
+    run = run_mrcp(mission_from_dict(data), Crh())
+    assert run.summary["complete"] and sorted(run.summary["tours"][0]) == [0, 1, 2]
+    assert run.summary["events_total"] < 20
+
+
 def test_limited_sensing_emits_sensed_events_and_finds_everything():
     data = edit("agents.0.sensing", 15.0)
     run = run_mrcp(mission_from_dict(data), Crh())
