@@ -113,6 +113,12 @@ class MrcpView:
                 "deadline": _frozen(s.D[:n]), "alpha": _frozen(s.alpha[:n]),
                 "radius": _frozen(s.radius[:n]), "appears": _frozen(s.appears[:n])}
 
+    def expecting(self) -> bool:
+        """True while a target of the mission is still to appear or random arrivals may still
+        bring one (what a controller waiting for targets needs to know to stop waiting)."""
+        s = self._s
+        return bool(not s.appeared[: s.n].all() or np.isfinite(s._next_arrival))
+
     def unexplored(self) -> np.ndarray:
         """Centres of the cells of the space no limited-range agent has sensed yet ((k, 2);
         empty when every agent senses everything)."""

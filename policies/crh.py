@@ -369,6 +369,11 @@ class Crh:
             else:
                 self.system.go_home(j)
         if self.params.replan == "time":
-            self.system.set_alarm(view.time + self.params.period, "horizon")
+            # every period while something can still change: an agent searching or not yet
+            # home (an agent at the base stands exactly on it), or a target to come; else
+            # nothing can, and the alarms would never end
+            away = (P[view.working()] != view.base).any(axis=1)
+            if np.isfinite(arrival) or away.any() or view.expecting():
+                self.system.set_alarm(view.time + self.params.period, "horizon")
         elif np.isfinite(arrival):
             self.system.set_alarm(view.time + arrival, "horizon")

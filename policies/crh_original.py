@@ -163,14 +163,21 @@ def heading_starts(snap: Snapshot, grid: int) -> np.ndarray:
     return np.array(rows)
 
 
+MAX_ROUNDS = 1000
+"""Rounds of the pattern search at most. The most a decision of Table 2.2's ten missions,
+Figure 2.16's and Figure 2.14's took is 49; a ridge along which the expected reward rises by
+~1e-9 a move (a random degenerate mission) kept one decision going for hours."""
+
+
 def maximize_headings(f: Callable[[np.ndarray], np.ndarray], starts: np.ndarray, step: float,
                       tol: float, polish: int) -> tuple[np.ndarray, float]:
     """Deterministic multi-start pattern search for max f over joint headings (a batch
     objective: rows of U -> values). All starts are evaluated; the first one (the default) and
     the ``polish`` best others are refined by a pattern search on the torus: move to the best
     of the stencil points at the current step if it is strictly better, else halve the step,
-    until the step is below ``tol``. Returns the best refined point, the first start winning
-    ties (a later one must be strictly better), and its value."""
+    until the step is below ``tol`` or :data:`MAX_ROUNDS` rounds have run. Returns the best
+    refined point, the first start winning ties (a later one must be strictly better), and its
+    value."""
     values = f(starts)
     others = 1 + np.argsort(-values[1:], kind="stable")[:polish]
     keep = np.concatenate(([0], others))
@@ -179,7 +186,9 @@ def maximize_headings(f: Callable[[np.ndarray], np.ndarray], starts: np.ndarray,
     stencil = _stencil(starts.shape[1])
     eps = 1e-12 * max(1.0, float(np.abs(values).max()))
     live = steps > tol
-    while live.any():
+    for _ in range(MAX_ROUNDS):
+        if not live.any():
+            break
         idx = np.flatnonzero(live)
         cand = U[idx, None, :] + steps[idx, None, None] * stencil[None, :, :]
         cv = f(cand.reshape(-1, U.shape[1])).reshape(len(idx), len(stencil))

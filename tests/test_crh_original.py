@@ -27,6 +27,7 @@ from models.mrcp_spec import MrcpMissionSpec, RewardAgentSpec, RewardTargetSpec
 from policies import make_policy
 from policies.crh import Crh
 from policies.crh_original import (
+    MAX_ROUNDS,
     CrhOriginal,
     OriginalParams,
     Snapshot,
@@ -109,6 +110,20 @@ def test_the_search_is_deterministic_and_keeps_the_default_on_ties():
     u, value = search(snap)
     assert value == 0.0
     assert u[0] == pytest.approx(math.pi / 2) and u[1] == pytest.approx(-math.pi / 2)
+
+
+
+def test_the_search_stops_after_max_rounds_on_an_objective_that_keeps_rising():
+    # a ridge along which the reward rose ~1e-9 a move kept one decision going for hours
+    calls = []
+
+    def rising(U):
+        calls.append(len(U))
+        assert len(calls) <= 5 * MAX_ROUNDS, "the search has no cap"
+        return np.full(len(U), float(len(calls)))  # every later evaluation is better
+
+    u, value = maximize_headings(rising, np.zeros((3, 2)), math.pi / 16, 1e-7, 2)
+    assert len(calls) == MAX_ROUNDS + 1 and value == MAX_ROUNDS + 1
 
 
 # -- the controller in the simulator -------------------------------------------------------------

@@ -128,6 +128,22 @@ def test_the_mission_ends_when_its_last_agent_fails(replan):
     assert not run.summary["complete"] and run.summary["collected"] < 2 and controller.replans < 10
 
 
+
+@pytest.mark.parametrize("policy", ["crh", "crh-original"])
+@pytest.mark.parametrize("replan", ["event", "time"])
+def test_a_target_appearing_where_nobody_will_sense_it_ends_the_run(policy, replan):
+    # the agent has searched the space and gone home when the target appears out of its range:
+    # nothing more can happen; the time-driven controllers used to re-solve forever
+    from policies import make_policy
+    data = {"kind": "mrcp", "space": [[0, 1], [0, 1]], "base": {"position": [0.5, 0.5]},
+            "targets": [{"position": [0.59, 0.05], "reward": 1.0, "deadline": 3.0},
+                        {"position": [0.05, 0.05], "reward": 10.0, "deadline": 3.0, "appears": 5.0}],
+            "agents": [{"start": [0.5, 0.5], "speed": 1.6, "sensing": 0.41}]}
+    params = {"replan": "time", "period": 0.05} if replan == "time" else {}
+    run = run_mrcp(mission_from_dict(data), make_policy(policy, **params))
+    assert run.summary["tours"] == [[0]] and not run.summary["complete"]
+    assert 5.0 <= run.summary["mission_time"] <= 5.0 + 0.05 + 1e-9 and run.summary["events_total"] < 200
+
 def test_coincident_targets_of_different_radii_are_all_collected():
     # reaching the largest circle set the horizon alarm a rounding before the collection; the
     # next H_k (2.12), ~1e-17, did not advance the clock and the decisions repeated (Zeno)
