@@ -85,3 +85,77 @@ def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
     summary = simulate(mission, seed=0, plot_samples=0).summary
     assert math.isfinite(summary["J"])
     assert summary["conservation_error"] < 1e-9
+
+
+@st.composite
+def degenerate_mrcp(draw):
+    """A small MRCP mission whose targets may all coincide, lie on one line or on a coarse
+    grid (ties everywhere) or sit on the base, with capture radii, late appearances, limited
+    sensing and failures mixed in: the geometry that froze the controllers' clocks."""
+    S = draw(st.sampled_from([1.0, 100.0]))
+    coord = st.floats(0.0, S, allow_nan=False)
+    M = draw(st.integers(1, 5))
+    points = [[draw(coord), draw(coord)] for _ in range(M)]
+    layout = draw(st.sampled_from(["random", "coincident", "collinear", "grid", "on-base"]))
+    if layout == "coincident":
+        points = [points[0]] * M
+    elif layout == "collinear":
+        points = [[x, points[0][1]] for x, _ in points]
+    elif layout == "grid":
+        points = [[round(4 * x / S) * S / 4, round(4 * y / S) * S / 4] for x, y in points]
+    elif layout == "on-base":
+        points[0] = [S / 2, S / 2]
+    targets = []
+    for p in points:
+        t = {"position": p, "reward": draw(st.sampled_from([1.0, 10.0])),
+             "deadline": draw(st.sampled_from([0.5 * S, 3.0 * S]))}
+        if draw(st.booleans()):
+            t["radius"] = draw(st.floats(0.0, 0.05 * S))
+        if draw(st.integers(0, 3)) == 0:
+            t["appears"] = draw(st.floats(0.0, 3.0 * S))
+        targets.append(t)
+    agents = []
+    for _ in range(draw(st.integers(1, 2))):
+        a = {"start": [S / 2, S / 2], "speed": draw(st.sampled_from([1.0, 2.5]))}
+        if draw(st.integers(0, 2)) == 0:
+            a["sensing"] = draw(st.floats(0.1 * S, 0.6 * S))
+        if draw(st.integers(0, 4)) == 0:
+            a["fails"] = draw(st.floats(0.0, 2.0 * S))
+        agents.append(a)
+    return {"kind": "mrcp", "space": [[0, S], [0, S]], "base": {"position": [S / 2, S / 2]},
+            "targets": targets, "agents": agents}
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=degenerate_mrcp(), policy=st.sampled_from(["crh", "crh-original"]),
+       replan=st.sampled_from(["event", "time"]))
+def test_a_degenerate_mission_runs_to_its_end_under_every_controller(data, policy, replan):
+    import signal
+
+    from policies import make_policy
+
+    mission = mission_from_dict(data)
+    S = mission.space[0][1]
+    params = {"replan": "time", "period": 0.1 * S} if replan == "time" else {}
+    if policy == "crh":
+        params["lookahead"] = 2
+
+    def too_long(*_):
+        raise TimeoutError("the run did not end within 60 s")
+
+    signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(60)  # a regression of these bugs is a run that never ends
+    try:
+        run = run_mrcp(mission, make_policy(policy, **params))
+    finally:
+        signal.alarm(0)
+    s = run.summary
+    lam = sum(t.reward for t in mission.targets)
+    assert math.isfinite(s["total_reward"]) and -1e-12 <= s["total_reward"] <= lam * (1 + 1e-12)
+    visited = [i for tour in s["tours"] for i in tour]
+    assert len(visited) == len(set(visited)) == s["collected"] <= s["targets"]
+    fails = any(a.fails is not None for a in mission.agents)
+    limited = any(a.sensing is not None for a in mission.agents)
+    if not fails and not limited:  # every target known once it appears, nobody stops: all of it
+        assert s["complete"] and s["collected"] == len(mission.targets)
