@@ -10,6 +10,7 @@ import pytest
 from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
 from models.mrcp import KINDS, run_mrcp
 from models.mrcp_spec import MrcpMissionSpec, discount
+from policies import make_policy
 from policies.crh import Crh
 
 
@@ -128,13 +129,11 @@ def test_the_mission_ends_when_its_last_agent_fails(replan):
     assert not run.summary["complete"] and run.summary["collected"] < 2 and controller.replans < 10
 
 
-
 @pytest.mark.parametrize("policy", ["crh", "crh-original"])
 @pytest.mark.parametrize("replan", ["event", "time"])
 def test_a_target_appearing_where_nobody_will_sense_it_ends_the_run(policy, replan):
     # the agent has searched the space and gone home when the target appears out of its range:
     # nothing more can happen; the time-driven controllers used to re-solve forever
-    from policies import make_policy
     data = {"kind": "mrcp", "space": [[0, 1], [0, 1]], "base": {"position": [0.5, 0.5]},
             "targets": [{"position": [0.59, 0.05], "reward": 1.0, "deadline": 3.0},
                         {"position": [0.05, 0.05], "reward": 10.0, "deadline": 3.0, "appears": 5.0}],
@@ -143,6 +142,7 @@ def test_a_target_appearing_where_nobody_will_sense_it_ends_the_run(policy, repl
     run = run_mrcp(mission_from_dict(data), make_policy(policy, **params))
     assert run.summary["tours"] == [[0]] and not run.summary["complete"]
     assert 5.0 <= run.summary["mission_time"] <= 5.0 + 0.05 + 1e-9 and run.summary["events_total"] < 200
+
 
 def test_coincident_targets_of_different_radii_are_all_collected():
     # reaching the largest circle set the horizon alarm a rounding before the collection; the
