@@ -3,7 +3,13 @@ or it simulates to the end with the conservation law X + Z + Y = X(0) + arrivals
 MRCP mission: its controller runs to mission-end), with no overflow or invalid value on the
 way. The mutations are the ones that found the bugs this guards against: a value scaled far
 from its own (a collect rate 1e6 times larger froze the root finder), replaced by a negative,
-zero, huge, tiny, non-finite or mistyped one, or its key removed."""
+zero, huge, tiny, non-finite or mistyped one, or its key removed.
+
+Then missions built from scratch with degenerate geometry (coincident, collinear or
+grid-aligned targets, targets on the base, zero-length legs): MRCP ones run to their end under
+both controllers, event- and time-driven (they found decisions 1e-15 apart without end and
+time-driven alarms that never stopped); harvesting ones conserve data and, on curves, have a
+finite IPA gradient that leaves J unchanged."""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
@@ -159,3 +166,62 @@ def test_a_degenerate_mission_runs_to_its_end_under_every_controller(data, polic
     limited = any(a.sensing is not None for a in mission.agents)
     if not fails and not limited:  # every target known once it appears, nobody stops: all of it
         assert s["complete"] and s["collected"] == len(mission.targets)
+
+
+@st.composite
+def random_harvesting(draw):
+    """A harvesting mission built from scratch: 1-3 targets that may coincide or lie on a grid,
+    every arrival kind, 1-2 agents on waypoints (zero-length legs included), ellipses through
+    the base or Fourier curves from it, horizons from under a lap to several."""
+    unit = st.floats(0.0, 1.0)
+    base = [2.0 + 6.0 * draw(unit), 2.0 + 6.0 * draw(unit)]
+    M = draw(st.integers(1, 3))
+    points = [[0.5 + 9.0 * draw(unit), 0.5 + 9.0 * draw(unit)] for _ in range(M)]
+    if draw(st.booleans()):
+        points = [points[0]] * M if draw(st.booleans()) else [[round(x), round(y)] for x, y in points]
+    arrivals = st.sampled_from([{"kind": "constant", "rate": 0.5}, {"kind": "poisson", "rate": 1.0, "size": 0.3},
+                                {"kind": "piecewise-linear", "mean": 0.5, "period": 2.0, "spread": 0.4}])
+    targets = [{"position": p, "range": draw(st.sampled_from([0.1, 0.5, 1.2])),
+                "collect_rate": draw(st.sampled_from([1.0, 50.0])), "arrival": draw(arrivals)} for p in points]
+    agents = []
+    for _ in range(draw(st.integers(1, 2))):
+        kind = draw(st.sampled_from(["waypoints", "ellipse", "fourier"]))
+        if kind == "waypoints":
+            way = [base] + [points[draw(st.integers(0, M - 1))] for _ in range(draw(st.integers(1, 3)))]
+            motion = {"kind": "waypoints", "points": way + [way[-1]] * draw(st.integers(0, 1)), "loop": True}
+        elif kind == "ellipse":
+            a, b, phi = 0.3 + 2.7 * draw(unit), 0.05 + 2.9 * draw(unit), 6.28 * draw(unit)
+            motion = {"kind": "ellipse", "center": [base[0] - a * math.cos(phi), base[1] - a * math.sin(phi)],
+                      "axes": [a, b], "orientation": phi}
+        else:
+            h = draw(st.integers(1, 3))
+            motion = {"kind": "fourier", "frequency": [1.0, draw(st.sampled_from([1.0, 2.0]))],
+                      "a": [2.5 * draw(unit) for _ in range(h)], "b": [2.5 * draw(unit) for _ in range(h)],
+                      "phase_x": [6.0 * draw(unit) - 3.0 for _ in range(h)],
+                      "phase_y": [6.0 * draw(unit) - 3.0 for _ in range(h)]}
+        agents.append({"speed": draw(st.sampled_from([0.5, 1.0, 2.0])), "deliver_rate": draw(st.sampled_from([5.0, 500.0])),
+                       "motion": motion, "start": base})
+    return {"kind": "harvesting", "horizon": draw(st.sampled_from([0.7, 5.0, 20.0])),
+            "space": [[0.0, 10.0], [0.0, 10.0]], "q": 0.5,
+            "base": {"position": base, "range": draw(st.sampled_from([0.2, 0.5]))}, "targets": targets, "agents": agents}
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(data=random_harvesting(), seed=st.integers(0, 50))
+def test_a_random_harvesting_mission_conserves_data_and_has_a_finite_gradient(data, seed):
+    from policies.ipa import simulate_with_gradient
+
+    try:
+        mission = mission_from_dict(data)
+    except MissionError as exc:  # e.g. a curve leaving the space, assumption A5
+        assert exc.field and "\n" not in str(exc)
+        assume(False)
+    event("curves" if any(a.motion.kind != "waypoints" for a in mission.agents) else "waypoints only")
+    plain = simulate(mission, seed=seed, plot_samples=0).summary
+    assert math.isfinite(plain["J"]) and plain["conservation_error"] < 1e-9
+    if all(a.motion.kind == "waypoints" for a in mission.agents):
+        return
+    run, estimator = simulate_with_gradient(mission, seed=seed)
+    assert run.summary["J"] == plain["J"]  # the estimator only listens
+    assert np.all(np.isfinite(estimator.gradient()))
