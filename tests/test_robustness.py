@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+import signal
 import tomllib
 from pathlib import Path
 
@@ -26,7 +27,9 @@ from hypothesis import strategies as st
 from models.mission import MissionError, mission_from_dict
 from models.mrcp import run_mrcp
 from models.simulate import simulate
+from policies import make_policy
 from policies.crh import Crh
+from policies.ipa import simulate_with_gradient
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CASES = ("case-i", "case-iii", "chapter3-case1", "chapter3-case2", "mrcp-random")
@@ -138,10 +141,6 @@ def degenerate_mrcp(draw):
 @given(data=degenerate_mrcp(), policy=st.sampled_from(["crh", "crh-original"]),
        replan=st.sampled_from(["event", "time"]))
 def test_a_degenerate_mission_runs_to_its_end_under_every_controller(data, policy, replan):
-    import signal
-
-    from policies import make_policy
-
     mission = mission_from_dict(data)
     S = mission.space[0][1]
     params = {"replan": "time", "period": 0.1 * S} if replan == "time" else {}
@@ -210,8 +209,6 @@ def random_harvesting(draw):
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(data=random_harvesting(), seed=st.integers(0, 50))
 def test_a_random_harvesting_mission_conserves_data_and_has_a_finite_gradient(data, seed):
-    from policies.ipa import simulate_with_gradient
-
     try:
         mission = mission_from_dict(data)
     except MissionError as exc:  # e.g. a curve leaving the space, assumption A5
