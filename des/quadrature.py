@@ -97,6 +97,13 @@ def _integration_matrix(order: int) -> np.ndarray:
     return np.polynomial.legendre.legvander(x, order) @ _integral_coefficients(order)
 
 
+def cell_of(starts: np.ndarray, x: np.ndarray | float, cells: int) -> np.ndarray:
+    """Index k of the cell [starts[k], starts[k + 1]) holding each x, clamped to 0 .. cells - 1
+    (a point before the first cell or past the last belongs to it). np.clip would do the
+    clamping at several times the cost on the small arrays of a phase solve."""
+    return np.minimum(np.maximum(np.searchsorted(starts, x, side="right") - 1, 0), cells - 1)
+
+
 class CellTable:
     """The running integral F(x) = int_{edges[0]}^{x} f of a smooth f over fixed cells.
 
@@ -122,7 +129,7 @@ class CellTable:
 
     def _locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell index of each x and its reference coordinate in [-1, 1]."""
-        k = np.minimum(np.maximum(np.searchsorted(self.edges, x, side="right") - 1, 0), self.half.size - 1)
+        k = cell_of(self.edges, x, self.half.size)
         return k, (x - self.mid[k]) / self.half[k]
 
     def both(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -188,9 +195,9 @@ def interpolate(
     short that an end panel rounds to zero width its nodes are one time: there y = 0."""
     values = np.asarray(values, dtype=float)
     edges = _edges(a, b, max_panel, levels)
-    k = np.minimum(np.maximum(np.searchsorted(edges, x, side="right") - 1, 0), edges.size - 2)
+    k = cell_of(edges, x, edges.size - 1)
     half = 0.5 * (edges[k + 1] - edges[k])
-    y = np.where(half > 0.0, (x - 0.5 * (edges[k] + edges[k + 1])) / np.where(half > 0.0, half, 1.0), 0.0)
+    y = (x - 0.5 * (edges[k] + edges[k + 1])) / np.where(half > 0.0, half, np.inf)  # 0 at zero width
     cells, which = np.unique(k, return_inverse=True)
     f = values.reshape((edges.size - 1, order) + values.shape[1:])[cells]
     coef = np.einsum("ml,cl...->cm...", _to_legendre(order), f)

@@ -214,7 +214,7 @@ class WaypointMotion(Motion):
         self.U = np.array(us)
 
     def _piece(self, t: np.ndarray) -> np.ndarray:
-        return np.clip(np.searchsorted(self.T0, t, side="right") - 1, 0, self.T0.size - 1)
+        return quadrature.cell_of(self.T0, t, self.T0.size)
 
     def position(self, t):
         t = np.asarray(t, dtype=float)
@@ -550,7 +550,7 @@ class CurveMotion(Motion):
         if key in self._rho_memo:
             return self._rho_memo[key]
         s = np.mod(self.speed * t, self.length)
-        k = np.minimum(np.maximum(np.searchsorted(self._S, s, side="right") - 1, 0), self._edges.size - 2)
+        k = quadrature.cell_of(self._S, s, self._edges.size - 1)
         e0, e1 = self._edges[k], self._edges[k + 1]
         # start: the cubic Hermite interpolant of the inverse rho(S), slopes 1 / |x_rho| at the edges
         dS = self._S[k + 1] - self._S[k]
@@ -680,7 +680,7 @@ class EllipseSequenceMotion(Motion):
         """(cycle count n, piece k, time into the piece) of each t."""
         n = np.floor(t / self.cycle)
         local = t - n * self.cycle
-        k = np.clip(np.searchsorted(self.start, local, side="right") - 1, 0, self.start.size - 1)
+        k = quadrature.cell_of(self.start, local, self.start.size)
         return n, k, local - self.start[k]
 
     def _pieces(self, t):

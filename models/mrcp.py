@@ -55,6 +55,12 @@ _KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
 MIN_RADIUS = 1e-9
 """A capture radius is at least this fraction of the space's larger side, so that a leg aimed at
 a point target reaches it despite rounding (a zero radius is a zero-length contact)."""
+MIN_ALARM = 1e-9
+"""An alarm fires no sooner than the time to fly this fraction of the space (a temporal
+regularization of the action horizon (2.22)). A target within rounding of its capture circle
+that the controller does not head for (not active, or passed tangentially) keeps H_k (2.12)
+near 1e-15, and an alarm at H_k, or at now (coincident targets: H_k below the clock's float
+spacing), would bring decision after decision without time advancing (a Zeno execution)."""
 COVERAGE_CELLS = 64
 """Cells per side of the grid on which the sensed part of the space is tracked (limited sensing)."""
 
@@ -286,12 +292,12 @@ class MrcpSystem:
 
     def set_alarm(self, t: float, kind: str) -> None:
         """Command: publish an event ``kind`` (one of :data:`ALARM_KINDS`) at time t, replacing
-        any pending alarm; the controller's action horizon. It fires after now even if t is not
-        (an H_k below the float spacing of now, as at coincident targets): at now it would
-        re-trigger the decision that set it in the same state, and time would not advance."""
+        any pending alarm; the controller's action horizon. It fires no sooner than the fastest
+        agent takes to fly :data:`MIN_ALARM` of the space, and after now in any case."""
         if kind not in ALARM_KINDS:
             raise ValueError(f"alarm kind: must be one of {ALARM_KINDS}, got {kind!r}")
-        self._alarm = (max(t, math.nextafter(self.now, math.inf)), kind)
+        soonest = self.now + MIN_ALARM * self.scale / float(self.V.max())
+        self._alarm = (max(t, soonest, math.nextafter(self.now, math.inf)), kind)
         self.replan({"alarm"})
 
     _alarm: tuple[float, str] | None = None

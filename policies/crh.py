@@ -49,12 +49,6 @@ REPLAN_MODES = ("event", "time")
 REFINE_MODES = ("none", "2opt")
 ACTIVE_SETS = {"lemma": active_targets, "exact": arc_targets}
 
-MIN_ACTION = 1e-9
-"""The action horizon is at least the time to fly this fraction of the space (a temporal
-regularization of (2.22)): a target within rounding of its capture circle that the controller
-does not head for (not active, or passed tangentially) keeps H_k (2.12) near 1e-15, and the
-decisions would follow one another at that spacing forever (a Zeno execution)."""
-
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
                             "multiple-immediate-target", "horizon"})
 
@@ -334,17 +328,15 @@ class Crh:
         for j, l in zip(decision.agents, decision.targets):
             e = self.planner.Y[l] - P[j]
             system.set_heading(j, math.atan2(e[1], e[0]))
-        # no action horizon shorter than the time to fly MIN_ACTION of the space (see its note)
-        shortest = MIN_ACTION * self.planner.scale / float(view.speeds[list(decision.agents)].max())
         if self.params.replan == "time":
             system.set_alarm(t + self.params.period, "horizon")
         elif decision.h < decision.H * (1.0 - 1e-9):
-            system.set_alarm(t + max(decision.h, shortest), "multiple-immediate-target")
+            system.set_alarm(t + decision.h, "multiple-immediate-target")
         else:
             # h_k = H_k. When J_I > 0 a collection ends the horizon; the alarm just after it is a
             # watchdog that fires only if rounding made the collection miss.
             late = 1e-9 * max(decision.H, 1.0) if decision.immediate > 0.0 else 0.0
-            system.set_alarm(t + max(decision.H + late, shortest), "horizon")
+            system.set_alarm(t + decision.H + late, "horizon")
         self.decisions.append(decision)
         return decision
 
