@@ -34,6 +34,8 @@ IPA_FORMS = ("exact", "thesis")
 FAMILIES = ("ellipse", "fourier", "ellipses")
 AIMS = ("centroid", "farthest")
 ACTIVE_SETS = ("lemma", "exact")
+TREES = ("hops", "visits")
+HEADING_SETS = ("active", "all")
 """Copies of the library's choices (policies.optimize, policies.crh), so that building the
 parser imports no simulation code; tests/test_cli.py checks that they agree."""
 
@@ -110,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
     crh.add_argument("--active", choices=ACTIVE_SETS,
                      help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
                      "exactly by their definition (2.19)")
+    crh.add_argument("--tree", choices=TREES,
+                     help="look-ahead levels: hops of H_k (default, Algorithm 2) or visits, each "
+                     "running to the next collection")
+    crh.add_argument("--headings", choices=HEADING_SETS,
+                     help="heading set V_k: the active targets (default, (2.33)) or all open "
+                     "targets")
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
@@ -191,7 +199,8 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 # --- commands -----------------------------------------------------------------------------------
 
 
-CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period", "refine", "active")
+CRH_OPTIONS = ("policy", "lookahead", "gamma", "delta", "replan", "period", "refine", "active",
+               "tree", "headings")
 
 
 def _simulate(args: argparse.Namespace) -> int:

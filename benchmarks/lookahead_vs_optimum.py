@@ -1,10 +1,12 @@
 """Full-depth look-ahead against the exact optimum: one agent, 7 random targets, look-ahead 7
 (or ``--lookahead K``), on the instances of tests/test_crh.py (seed 5), with the active sets
 of Lemma 2.1 (2.23) or by their definition (2.19) (``--active exact``,
-:func:`policies.crh_terms.arc_targets`).
+:func:`policies.crh_terms.arc_targets`), with the thesis's tree (the defaults) or the visit tree
+over every open target (``--tree visits --headings all``, which holds every visit order).
 
     python benchmarks/lookahead_vs_optimum.py [--instances 12] [--active lemma|exact] [--lookahead 7]
                                               [--rewards random|lambda|equal] [--seed 5]
+                                              [--tree hops|visits] [--headings active|all]
 
 ``--rewards``: lambda ~ U(2, 12) and D ~ U(100, 400) (``random``, the default), lambda ~
 U(2, 12) and D = 300 (``lambda``), or lambda = 10 and D = 300 (``equal``).
@@ -36,6 +38,8 @@ def main(argv=None) -> int:
     parser.add_argument("--lookahead", type=int, default=7)
     parser.add_argument("--rewards", choices=("random", "lambda", "equal"), default="random")
     parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--tree", choices=crh.TREES, default="hops")
+    parser.add_argument("--headings", choices=crh.HEADING_SETS, default="active")
     args = parser.parse_args(argv)
     differ = [0, 0]  # active-set evaluations of the look-ahead trees where (2.23) and (2.19) differ, all
 
@@ -56,18 +60,20 @@ def main(argv=None) -> int:
         if args.rewards == "equal":
             lam = np.full(7, 10.0)
         best = optimal_order(x, Y, lam, D)
-        policy = Crh(lookahead=args.lookahead, active=args.active)
+        policy = Crh(lookahead=args.lookahead, active=args.active, tree=args.tree,
+                     headings=args.headings)
         run = run_mrcp(one_agent(x, Y, lam, D), policy).summary
         gaps.append(1.0 - run["total_reward"] / best.reward)
         print(f"gap {100 * gaps[-1]:7.4f}%  CRH order {run['tours'][0]}  optimal {list(best.order)}  "
               f"headed for {[d.targets[0] for d in policy.decisions]}")
     gaps = np.array(gaps)
-    print(f"look-ahead {args.lookahead}, {args.rewards} rewards, "
+    print(f"look-ahead {args.lookahead} ({args.tree}, {args.headings} headings), {args.rewards} rewards, "
           f"{'exact (2.19)' if args.active == 'exact' else 'Lemma 2.1'} "
           f"active sets: optimum on "
           f"{int(np.sum(gaps <= 1e-6))} of {gaps.size}, never above: {bool(np.all(gaps >= -1e-6))}, "
-          f"largest gap {100 * gaps.max():.3f}%; the two active sets differ in {differ[0]} of "
-          f"{differ[1]} evaluations")
+          f"largest gap {100 * max(gaps.max(), 0.0):.3f}%"
+          + (f"; the two active sets differ in {differ[0]} of {differ[1]} evaluations"
+             if differ[1] else ""))
     return 0
 
 

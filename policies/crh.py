@@ -36,7 +36,6 @@ from models.mrcp_spec import discount
 from policies.crh_terms import (
     active_targets,
     arc_targets,
-    crossing_points,
     distances,
     multiple_immediate_target_time,
     partition,
@@ -47,6 +46,8 @@ from policies.crh_terms import (
 
 REPLAN_MODES = ("event", "time")
 REFINE_MODES = ("none", "2opt")
+TREES = ("hops", "visits")
+HEADING_SETS = ("active", "all")
 ACTIVE_SETS = {"lemma": active_targets, "exact": arc_targets}
 
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
@@ -60,7 +61,11 @@ class CrhParams:
     ``replan`` "event" (default) or "time" with its ``period``; ``refine`` "none" (the greedy
     tours (2.25)-(2.27)) or "2opt" (those tours improved by 2-opt, thesis 5.1.1); ``active``
     "lemma" (the active sets by Lemma 2.1 (2.23), as the thesis) or "exact" (by their
-    definition (2.19), the lower envelope of the travel costs on F_j)."""
+    definition (2.19), the lower envelope of the travel costs on F_j); ``tree`` "hops" (a
+    look-ahead level moves the agents H_k toward their headings, Algorithm 2, as the thesis) or
+    "visits" (a level runs until the next collection) and ``headings`` "active" (V_k from the
+    active targets, (2.33)) or "all" (every open target): with "visits", "all" and a look-ahead
+    as deep as the open targets, the one-agent tree holds every visit order (docs/mrcp.md)."""
 
     lookahead: int = 1
     gamma: float = 0.0
@@ -71,6 +76,8 @@ class CrhParams:
     period: float | None = None
     refine: str = "none"
     active: str = "lemma"
+    tree: str = "hops"
+    headings: str = "active"
 
     def __post_init__(self) -> None:
         if self.lookahead < 1:
@@ -85,6 +92,10 @@ class CrhParams:
             raise ValueError(f"refine: must be one of {REFINE_MODES}, got {self.refine!r}")
         if self.active not in ACTIVE_SETS:
             raise ValueError(f"active: must be one of {tuple(ACTIVE_SETS)}, got {self.active!r}")
+        if self.tree not in TREES:
+            raise ValueError(f"tree: must be one of {TREES}, got {self.tree!r}")
+        if self.headings not in HEADING_SETS:
+            raise ValueError(f"headings: must be one of {HEADING_SETS}, got {self.headings!r}")
         if self.replan == "time" and not (self.period is not None and self.period > 0):
             raise ValueError(f"period: the time-driven controller needs a period > 0, "
                              f"got {self.period}")
@@ -217,12 +228,15 @@ class Planner:
 
     def controls(self, P: np.ndarray, open_idx: np.ndarray, H: float) -> list[tuple[int, ...]]:
         """The joint heading set V_k (2.34) as tuples of target indexes, one per working agent,
-        from each agent's active targets (2.33); controls sending two agents to the same target
-        are skipped unless no other control exists."""
-        Y, rho, zeta = self.Y[open_idx], self.rho[open_idx], self.zeta[open_idx]
-        active = ACTIVE_SETS[self.p.active]
-        per_agent = [open_idx[active(P[j], self.V[j] * H, Y, rho, zeta)]
-                     for j in self.working]
+        from each agent's active targets (2.33) (or every open target, ``headings = "all"``);
+        controls sending two agents to the same target are skipped unless no other exists."""
+        if self.p.headings == "all":
+            per_agent = [open_idx] * self.working.size
+        else:
+            Y, rho, zeta = self.Y[open_idx], self.rho[open_idx], self.zeta[open_idx]
+            active = ACTIVE_SETS[self.p.active]
+            per_agent = [open_idx[active(P[j], self.V[j] * H, Y, rho, zeta)]
+                         for j in self.working]
         if any(a.size == 0 for a in per_agent):  # only by rounding: the circle always has one
             raise RuntimeError(f"CRH: an agent has no active target at H_k = {H!r}")
         joint = list(itertools.product(*per_agent))
@@ -230,19 +244,24 @@ class Planner:
         return distinct or joint
 
     def step(self, t: float, P: np.ndarray, open_mask: np.ndarray, control: tuple[int, ...],
-             H: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Move every working agent to its C_{l,j} (2.22); return the new positions, the open
-        set after the targets collected at t + H, and J_I (2.15)."""
+             H: float) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """One level of the tree: move every working agent toward its heading for H_k, to its
+        C_{l,j} (2.22) (``tree = "hops"``), or until the first of them reaches its target
+        (``tree = "visits"``); return the level's duration, the new positions, the open set
+        after the targets collected at its end, and J_I (2.15) of those."""
+        work, targets = self.working, np.array(control, int)
+        gap = self.Y[targets] - P[work]
+        d = np.hypot(gap[:, 0], gap[:, 1])
+        if self.p.tree == "visits":
+            H = float((np.maximum(d - self.s[targets], 0.0) / self.V[work]).min())
+        move = np.minimum(self.V[work] * H, d)  # C_{l,j}: y_l itself when inside F_j
         P = P.copy()
-        collected = []
-        for j, l in zip(self.working, control):
-            P[j] = crossing_points(P[j], self.V[j] * H, self.Y[l:l + 1])[0]
-            if float(np.hypot(*(P[j] - self.Y[l]))) <= self.s[l] + self.tol:
-                collected.append(l)
-        got = np.unique(np.array(collected, int))
+        P[work] += gap * (move / np.where(d > 0.0, d, 1.0))[:, None]
+        rest = P[work] - self.Y[targets]
+        got = np.unique(targets[np.hypot(rest[:, 0], rest[:, 1]) <= self.s[targets] + self.tol])
         mask = open_mask.copy()
         mask[got] = False
-        return P, mask, self.reward(got, np.full(got.size, t + H))
+        return H, P, mask, self.reward(got, np.full(got.size, t + H))
 
     def best(self, t: float, P: np.ndarray, open_mask: np.ndarray,
              steps: int) -> tuple[float, tuple[int, ...] | None, float, float]:
@@ -255,11 +274,11 @@ class Planner:
         H = planning_horizon(P[work], self.V[work], self.Y[idx], self.s[idx])
         best = (-math.inf, None, H, 0.0)
         for control in self.controls(P, idx, H):
-            Q, mask, J_I = self.step(t, P, open_mask, control, H)
+            dt, Q, mask, J_I = self.step(t, P, open_mask, control, H)
             if steps == 1 or not mask.any():
-                rest = self.aggregate(t + H, Q, mask)
+                rest = self.aggregate(t + dt, Q, mask)
             else:
-                rest = self.best(t + H, Q, mask, steps - 1)[0]
+                rest = self.best(t + dt, Q, mask, steps - 1)[0]
             if J_I + rest > best[0]:
                 best = (J_I + rest, control, H, J_I)
         return best

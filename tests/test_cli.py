@@ -369,3 +369,4 @@ def test_the_parser_choices_are_the_library_s():
 
     assert cli.FAMILIES == optimize.FAMILIES and cli.AIMS == optimize.AIMS
     assert cli.ACTIVE_SETS == tuple(crh.ACTIVE_SETS)
+    assert cli.TREES == crh.TREES and cli.HEADING_SETS == crh.HEADING_SETS

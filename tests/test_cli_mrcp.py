@@ -35,6 +35,18 @@ def test_exact_active_sets_from_the_command_line(tmp_path, capsys):
     assert "--active: does not apply to the original CRH" in capsys.readouterr().err
 
 
+def test_visit_tree_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "visits"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--tree", "visits",
+                 "--headings", "all"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["params"] == {"tree": "visits", "headings": "all"}
+    assert summary["complete"] and summary["collected"] == summary["targets"]
+    assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "o"), "--policy", "crh-original",
+                 "--tree", "visits"]) == 2
+    assert "--tree: does not apply to the original CRH" in capsys.readouterr().err
+
+
 def test_time_driven_crh_from_the_command_line(tmp_path):
     out = tmp_path / "t"
     assert main(["simulate", str(EXAMPLE), "--out", str(out), "--replan", "time",
@@ -50,6 +62,7 @@ def test_time_driven_crh_from_the_command_line(tmp_path):
     (["--gamma", "2"], "--gamma: must be in [0, 1]"),
     (["--delta", "0.5"], "--delta: must be in [0, 0.5)"),
     (["--lookahead", "0"], "--lookahead: must be an integer >= 1"),
+    (["--tree", "leaves"], "--tree: invalid choice: 'leaves'"),
     (["--engine", "time", "--dt", "1"], "--engine: mrcp missions run on the event engine"),
 ])
 def test_bad_crh_options_exit_2_and_write_nothing(tmp_path, capsys, args, message):

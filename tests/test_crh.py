@@ -153,37 +153,61 @@ def test_exact_active_set_holds_every_sampled_target_and_lemma_target(targets, x
 # --------------------------------------------------------------------------- exhaustive
 
 
-def _full_lookahead_gap(x, Y, lam, D) -> float:
+def _full_lookahead_gap(x, Y, lam, D, **tree) -> float:
     """1 - (reward of the CRH with look-ahead as deep as the targets) / (exhaustive optimum)."""
     best = optimal_order(x, Y, lam, D).reward
-    got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=len(Y))).summary["total_reward"]
+    got = run_mrcp(one_agent(x, Y, lam, D), Crh(lookahead=len(Y), **tree)).summary["total_reward"]
     return 1.0 - got / best
+
+
+VISIT_TREE = {"tree": "visits", "headings": "all"}
+
+
+def _random_instances(rewards: str, count: int, m: int = 7, seed: int = 5):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (m, 2))
+        lam, D = rng.uniform(2, 12, m), rng.uniform(100, 400, m)
+        if rewards == "equal":
+            lam, D = np.full(m, 10.0), np.full(m, 300.0)
+        yield x, Y, lam, D
 
 
 @pytest.mark.parametrize("rewards", ["random", "equal"])
 def test_full_lookahead_vs_optimum(rewards):
     """7 uniform random targets, one agent, look-ahead 7, lambda ~ U(2, 12) and D ~ U(100, 400)
-    or all equal: the CRH never exceeds the exhaustive optimum (it flies a feasible tour) and
-    equals it on most instances but not on all, which the issue asks for: the heading set holds
-    only targets of least travel cost d / (lambda / D) somewhere on F_j, and the optimal first
-    leg can go to another (docs/mrcp.md; the test below is a case with equal rewards)."""
-    rng = np.random.default_rng(5)
-    gaps = []
-    for _ in range(8):
-        x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
-        lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
-        if rewards == "equal":
-            lam, D = np.full(7, 10.0), np.full(7, 300.0)
-        gaps.append(_full_lookahead_gap(x, Y, lam, D))
+    or all equal: the thesis's tree never exceeds the exhaustive optimum (it flies a feasible
+    tour) and equals it on most instances but not on all: the heading set holds only targets of
+    least travel cost d / (lambda / D) somewhere on F_j, and the optimal first leg can go to
+    another (docs/mrcp.md; the test below is a case with equal rewards)."""
+    gaps = [_full_lookahead_gap(*instance) for instance in _random_instances(rewards, 8)]
     assert min(gaps) >= -1e-6  # capture radius 1e-9 of the space: a hair earlier
     assert sum(g <= 1e-6 for g in gaps) >= len(gaps) // 2
+
+
+@pytest.mark.parametrize("rewards", ["random", "equal"])
+def test_full_visit_tree_equals_the_optimum(rewards):
+    """The issue's criterion, met by the visit tree over every open target: on the same 7-target
+    instances, with the look-ahead as deep as the targets, every decision scores every visit
+    order exactly, so the CRH collects the exhaustive optimum (re-solving on the way keeps the
+    optimal order: its rest is optimal from any point of the leg)."""
+    for instance in itertools.islice(_random_instances(rewards, 8), 4):
+        assert abs(_full_lookahead_gap(*instance, **VISIT_TREE)) <= 1e-6
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 5), st.sampled_from(["random", "equal"]))
+def test_full_visit_tree_is_optimal_on_random_instances(seed, m, rewards):
+    x, Y, lam, D = next(_random_instances(rewards, 1, m, seed))
+    assert abs(_full_lookahead_gap(x, Y, lam, D, **VISIT_TREE)) <= 1e-6
 
 
 def test_full_lookahead_misses_a_cluster_behind_a_nearer_target():
     """Equal rewards do not make the heading set complete: six targets clustered at the origin,
     31 to the agent's west, and one target 9 to its east. From every point of F_j the single
     target is nearer, so it is the only active target; the CRH collects it first and loses
-    against the optimum, which collects the cluster first."""
+    against the optimum, which collects the cluster first. The visit tree over every open
+    target collects the cluster first, and the optimum."""
     x = np.array([31.0, 0.0])
     Y = np.array([[0, 0], [0, 1], [0, -1], [1, 0], [-1, 0], [0, 2], [40, 0]], dtype=float)
     lam, D = np.full(7, 1.0), np.full(7, 150.0)
@@ -192,6 +216,7 @@ def test_full_lookahead_misses_a_cluster_behind_a_nearer_target():
         assert np.flatnonzero(active(x, 9.0, Y, lam / D, zeta)).tolist() == [6]
     assert optimal_order(x, Y, lam, D).order[-1] == 6
     assert _full_lookahead_gap(x, Y, lam, D) > 0.05
+    assert abs(_full_lookahead_gap(x, Y, lam, D, **VISIT_TREE)) <= 1e-6
 
 
 # --------------------------------------------------------------------------- terms
@@ -278,6 +303,10 @@ def test_params_are_checked_and_policies_have_names():
         CrhParams(lookahead=0)
     with pytest.raises(ValueError, match="period"):
         CrhParams(replan="time")
+    with pytest.raises(ValueError, match="tree: must be one of"):
+        CrhParams(tree="leaves")
+    with pytest.raises(ValueError, match="headings: must be one of"):
+        CrhParams(headings="some")
     assert isinstance(make_policy("crh", lookahead=2), Crh)
     with pytest.raises(KeyError):
         make_policy("nope")
