@@ -128,12 +128,12 @@ class IPAEstimator:
         S3, D3 = [None] * s.N, [None] * s.N
         if not idle:
             return S, D, S3, D3
-        idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
-        shared = nodes[idx] == t3
-        if shared.all():
+        if t3 is nodes:
             for j in idle:
                 S3[j], D3[j] = S[j], D[j]
             return S, D, S3, D3
+        idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
+        shared = nodes[idx] == t3
         for j in idle:
             both = np.concatenate((S[j], D[j].reshape(nodes.size, -1)), axis=1)
             at = np.empty((t3.size, both.shape[1]))
@@ -159,8 +159,13 @@ class IPAEstimator:
             # near the mode's ends, often closer than the objective's grading reaches: it depends
             # on positions only, so it is integrated on a mesh graded as deep as needed
             idle = self._idle(seg)
-            t3, w3 = (quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=self._idling_levels(seg, idle))
-                      if idle else (np.empty(0), np.empty(0)))
+            levels = self._idling_levels(seg, idle) if idle else None
+            if levels == (quadrature.GRADING_LEVELS,) * 2:
+                t3, w3 = seg.nodes, seg.weights  # the segment's own rule
+            elif idle:
+                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
+            else:
+                t3, w3 = np.empty(0), np.empty(0)
             S, D, S3, D3 = self._paths(seg, idle, t3)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
