@@ -7,6 +7,7 @@ over every open target (``--tree visits --headings all``, which holds every visi
     python benchmarks/lookahead_vs_optimum.py [--instances 12] [--active lemma|exact] [--lookahead 7]
                                               [--rewards random|lambda|equal] [--seed 5]
                                               [--tree hops|visits] [--headings active|all]
+                                              [--no-prune]
 
 ``--rewards``: lambda ~ U(2, 12) and D ~ U(100, 400) (``random``, the default), lambda ~
 U(2, 12) and D = 300 (``lambda``), or lambda = 10 and D = 300 (``equal``).
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--tree", choices=crh.TREES, default="hops")
     parser.add_argument("--headings", choices=crh.HEADING_SETS, default="active")
+    parser.add_argument("--no-prune", action="store_true",
+                        help="expand every subtree (no branch and bound; same decisions, slower)")
     args = parser.parse_args(argv)
     differ = [0, 0]  # active-set evaluations of the look-ahead trees where (2.23) and (2.19) differ, all
 
@@ -51,7 +55,7 @@ def main(argv=None) -> int:
 
     crh.ACTIVE_SETS[args.active] = compared
     rng = np.random.default_rng(args.seed)
-    gaps = []
+    gaps, wall = [], []
     for _ in range(args.instances):
         x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (7, 2))
         lam, D = rng.uniform(2, 12, 7), rng.uniform(100, 400, 7)
@@ -62,7 +66,11 @@ def main(argv=None) -> int:
         best = optimal_order(x, Y, lam, D)
         policy = Crh(lookahead=args.lookahead, active=args.active, tree=args.tree,
                      headings=args.headings)
+        if args.no_prune:
+            policy.planner = crh.Planner(policy.params, prune=False)
+        started = time.perf_counter()
         run = run_mrcp(one_agent(x, Y, lam, D), policy).summary
+        wall.append(time.perf_counter() - started)
         gaps.append(1.0 - run["total_reward"] / best.reward)
         print(f"gap {100 * gaps[-1]:7.4f}%  CRH order {run['tours'][0]}  optimal {list(best.order)}  "
               f"headed for {[d.targets[0] for d in policy.decisions]}")
@@ -71,7 +79,7 @@ def main(argv=None) -> int:
           f"{'exact (2.19)' if args.active == 'exact' else 'Lemma 2.1'} "
           f"active sets: optimum on "
           f"{int(np.sum(gaps <= 1e-6))} of {gaps.size}, never above: {bool(np.all(gaps >= -1e-6))}, "
-          f"largest gap {100 * max(gaps.max(), 0.0):.3f}%"
+          f"largest gap {100 * max(gaps.max(), 0.0):.3f}%, {np.mean(wall):.2f} s a CRH run"
           + (f"; the two active sets differ in {differ[0]} of {differ[1]} evaluations"
              if differ[1] else ""))
     return 0

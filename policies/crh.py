@@ -124,8 +124,10 @@ class Planner:
     not change, a memo of greedy tours keyed by (first target, set of targets): the order of a
     tour (2.26)-(2.27) depends only on these, so leaves of the look-ahead tree share it."""
 
-    def __init__(self, params: CrhParams) -> None:
+    def __init__(self, params: CrhParams, prune: bool = True) -> None:
+        """``prune = False`` expands every subtree (no branch and bound, see :meth:`best`)."""
         self.p = params
+        self.prune = prune
         self._n = -1
         self._memo: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
         self._zeta_key: bytes | None = None
@@ -263,10 +265,26 @@ class Planner:
         mask[got] = False
         return H, P, mask, self.reward(got, np.full(got.size, t + H))
 
-    def best(self, t: float, P: np.ndarray, open_mask: np.ndarray,
-             steps: int) -> tuple[float, tuple[int, ...] | None, float, float]:
+    def bound(self, t: float, P: np.ndarray, open_mask: np.ndarray) -> float:
+        """An upper bound on the value of every path of the tree from the agents at P at time t:
+        each open target collected at the earliest time a working agent could reach its capture
+        circle. Every phi_i (2.1) is non-increasing, the agents fly at most V_j, and the legs of
+        a tour (2.28) are no shorter than the straight line less the capture radii passed."""
+        idx = np.flatnonzero(open_mask)
+        work = self.working
+        slack = self.s[idx].sum() + idx.size * self.tol
+        reach = (distances(P[work], self.Y[idx]) - slack) / self.V[work][:, None]
+        return self.reward(idx, t + np.maximum(reach.min(axis=0), 0.0))
+
+    def best(self, t: float, P: np.ndarray, open_mask: np.ndarray, steps: int,
+             floor: float = -math.inf) -> tuple[float, tuple[int, ...] | None, float, float]:
         """max over V_k of J_I + (J_A, or the next level's maximum when steps > 1): Algorithm 2.
-        Returns (value, best control, H_k, its J_I)."""
+        Returns (value, best control, H_k, its J_I).
+
+        Branch and bound: a subtree whose :meth:`bound` cannot beat the best control so far (or
+        ``floor``, what the caller needs) is not expanded. A value returned below ``floor`` may
+        then be short of the true maximum, but the caller discards it; at or above ``floor`` it
+        is exact, so the decision is the one of the full tree."""
         idx = np.flatnonzero(open_mask)
         if idx.size == 0 or self.working.size == 0:
             return 0.0, None, 0.0, 0.0
@@ -278,7 +296,11 @@ class Planner:
             if steps == 1 or not mask.any():
                 rest = self.aggregate(t + dt, Q, mask)
             else:
-                rest = self.best(t + dt, Q, mask, steps - 1)[0]
+                need = max(best[0], floor) - J_I  # what the rest must exceed to matter
+                if (self.prune and steps > 2
+                        and self.bound(t + dt, Q, mask) < need - 1e-12 * max(1.0, abs(need))):
+                    continue
+                rest = self.best(t + dt, Q, mask, steps - 1, need)[0]
             if J_I + rest > best[0]:
                 best = (J_I + rest, control, H, J_I)
         return best

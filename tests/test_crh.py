@@ -191,15 +191,41 @@ def test_full_visit_tree_equals_the_optimum(rewards):
     instances, with the look-ahead as deep as the targets, every decision scores every visit
     order exactly, so the CRH collects the exhaustive optimum (re-solving on the way keeps the
     optimal order: its rest is optimal from any point of the leg)."""
-    for instance in itertools.islice(_random_instances(rewards, 8), 4):
+    for instance in _random_instances(rewards, 8):
         assert abs(_full_lookahead_gap(*instance, **VISIT_TREE)) <= 1e-6
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(2, 5), st.sampled_from(["random", "equal"]))
+@given(st.integers(0, 2**32 - 1), st.integers(2, 6), st.sampled_from(["random", "equal"]))
 def test_full_visit_tree_is_optimal_on_random_instances(seed, m, rewards):
     x, Y, lam, D = next(_random_instances(rewards, 1, m, seed))
     assert abs(_full_lookahead_gap(x, Y, lam, D, **VISIT_TREE)) <= 1e-6
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 2), st.integers(2, 6), st.integers(3, 5),
+       st.sampled_from([("hops", "active"), ("visits", "active"), ("visits", "all")]),
+       st.sampled_from([(100.0, 400.0), (20.0, 60.0)]))
+def test_branch_and_bound_decides_as_the_full_tree(seed, agents, m, K, tree, deadlines):
+    """The bound only skips subtrees that cannot matter: at every state the pruned tree picks
+    the same control with the same value as the full tree, here with deadlines long and short
+    enough that rewards hit zero within the tree (the case where subtrees tie at 0)."""
+    rng = np.random.default_rng(seed)
+    Y = rng.uniform(0, 100, (m, 2))
+    targets = tuple(RewardTargetSpec((float(a), float(b)), float(l), float(d))
+                    for (a, b), l, d in zip(Y, rng.uniform(2, 12, m), rng.uniform(*deadlines, m)))
+    starts = rng.uniform(0, 100, (agents, 2))
+    mission = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets,
+                              agents=tuple(RewardAgentSpec((float(a), float(b))) for a, b in starts))
+    params = CrhParams(lookahead=K, tree=tree[0], headings=tree[1])
+    view = MrcpView(MrcpSystem(mission, 0))
+    pruned, full = Planner(params), Planner(params, prune=False)
+    for planner in (pruned, full):
+        planner.load(view)
+    mask = np.ones(m, bool)
+    P = np.array(view.positions())
+    value, control, *_ = pruned.best(0.0, P, mask, K)
+    assert (value, control) == full.best(0.0, P, mask, K)[:2]
 
 
 def test_full_lookahead_misses_a_cluster_behind_a_nearer_target():
