@@ -116,6 +116,8 @@ def figure_2_13(out_dir: Path, quick: bool) -> ExperimentOutput:
         started = time.perf_counter()
         best = optimal_order(np.array(mission.base), Y, lam, FIGURE_2_13_DEADLINE)
         optimum_wall = time.perf_counter() - started
+        # ours, beyond the thesis: the visit tree over every target, as deep as the targets
+        visits, visits_wall = run_crh(mission, lookahead=len(Y), tree="visits", headings="all")
         for depth in depths:
             run, wall = run_crh(mission, lookahead=depth)
             s = run.summary
@@ -129,6 +131,8 @@ def figure_2_13(out_dir: Path, quick: bool) -> ExperimentOutput:
                 "optimal_tour": "-".join(str(i + 1) for i in best.order),
                 "wall_time_s": wall, "optimum_wall_time_s": optimum_wall,
                 "optimum_labels": best.labels,
+                "visit_tree_reward": visits.summary["total_reward"],
+                "visit_tree_wall_time_s": visits_wall,
                 "thesis_reward": THESIS_FIGURE_2_13.get(depth, np.nan),
                 "thesis_optimal": THESIS_FIGURE_2_13_OPTIMUM,
             })
@@ -140,6 +144,9 @@ def figure_2_13(out_dir: Path, quick: bool) -> ExperimentOutput:
     hits = table.groupby("lookahead")["is_optimal"].sum()
     steps = table.pivot(index="instance", columns="lookahead", values="reward")
     drops = int((steps.diff(axis=1) < -1e-9).to_numpy().sum())
+    per_instance = table.groupby("instance").first()
+    visit_hits = int((per_instance["visit_tree_reward"]
+                      >= per_instance["optimal"] * (1.0 - 1e-9)).sum())
     summary = pd.DataFrame({"lookahead": gaps.index, "mean_gap_pct": gaps["mean"].to_numpy(),
                             "max_gap_pct": gaps["max"].to_numpy(),
                             "instances_optimal": hits.to_numpy()})
@@ -165,6 +172,11 @@ model's 1e-9 capture radius). Decreases of the reward when the look-ahead grows 
 3 steps below 1 and 2 steps and reaches its optimum at 6 steps; `instances_optimal` counts our
 instances at their optimum for each depth. Depth does not enumerate all orders:
 the tree branches only over active targets (Lemma 2.1, see docs/mrcp.md).
+
+Not in the thesis: `visit_tree_reward` is the CRH with our visit tree (`tree = "visits"`,
+`headings = "all"`: each look-ahead level is the next collection, every open target a heading)
+as deep as the targets, which holds every visit order; it is at the optimum on {visit_hits} of
+{instances} instances (dotted line in the figure; docs/mrcp.md).
 
 {markdown_table(table)}
 

@@ -39,7 +39,8 @@ def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path, colum
 
 def plot_lookahead(table: Any, path: Path, columns: int = 3) -> None:
     """Figure 2.13: the CRH reward against the look-ahead depth, one panel per instance, with
-    the exact optimum as a dashed line (columns ``instance, lookahead, reward, optimal``)."""
+    the exact optimum as a dashed line (columns ``instance, lookahead, reward, optimal``) and,
+    if the table has ``visit_tree_reward``, the full-depth visit tree's reward dotted."""
     groups = list(table.groupby("instance"))
     columns = min(columns, len(groups))
     rows = -(-len(groups) // columns)
@@ -48,6 +49,9 @@ def plot_lookahead(table: Any, path: Path, columns: int = 3) -> None:
         ax = fig.add_subplot(rows, columns, k + 1)
         ax.plot(part["lookahead"], part["reward"], "o-", color=TARGET_COLOR, label="CRH")
         ax.axhline(float(part["optimal"].iloc[0]), ls="--", color=BASE_COLOR, label="optimum")
+        if "visit_tree_reward" in part:
+            ax.axhline(float(part["visit_tree_reward"].iloc[0]), ls=":", color="black",
+                       label="visit tree, full depth (ours)")
         ax.set_xticks(part["lookahead"].tolist())
         ax.set_title(f"instance {instance}", fontsize=8)
         ax.set_xlabel("look-ahead steps", fontsize=8)

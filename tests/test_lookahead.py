@@ -140,6 +140,7 @@ def test_quick_experiments_produce_their_columns(tmp_path, name, columns):
     assert all((tmp_path / f).is_file() for f in out.figures)
     if name == "figure-2.13":
         assert (out.table["reward"] <= out.table["optimal"] * (1 + 1e-7)).all()
+        assert np.allclose(out.table["visit_tree_reward"], out.table["optimal"], rtol=1e-7)
     if name == "event-vs-time-crh":
         event = out.table[out.table["mode"] == "event"]["decisions"].iloc[0]
         assert (out.table["decisions"] >= event).all()
