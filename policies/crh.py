@@ -9,7 +9,9 @@ agent's greedy travel-cost tour (2.25)-(2.28) over its relative-proximity partit
 ``lookahead`` levels of the look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step
 controller (2.32)).
 With ``refine = "2opt"`` each greedy tour is improved by 2-opt on its travel cost before it is
-scored (the better reward-to-go estimate the thesis suggests in 5.1.1).
+scored (the better reward-to-go estimate the thesis suggests in 5.1.1). Beyond the thesis,
+``tree = "visits"`` makes each look-ahead level run to the next collection, ``headings = "all"``
+branches over every open target, and a bound prunes subtrees that cannot change the decision.
 
 The chosen headings are held for the action horizon h_k (2.22): until the first
 multiple-immediate-target event, or H_k, or an earlier event (a collection, a new or newly
