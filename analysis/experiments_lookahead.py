@@ -52,14 +52,15 @@ EVENT_VS_TIME_MISSIONS = 4
 EVENT_VS_TIME_LOOKAHEAD = 1
 
 
-def random_targets(rng: np.random.Generator, m: int, layout: str) -> np.ndarray:
-    """m target positions in the SIDE x SIDE space, ``uniform`` or in :data:`CLUSTERS`
-    clusters (``clustered``)."""
+def random_targets(rng: np.random.Generator, m: int, layout: str, clusters: int = CLUSTERS,
+                   spread: float = CLUSTER_SPREAD) -> np.ndarray:
+    """m target positions in the SIDE x SIDE space, ``uniform`` or in ``clusters`` clusters
+    of normal offsets of standard deviation ``spread`` (``clustered``)."""
     if layout == "uniform":
         return rng.uniform(0.0, SIDE, (m, 2))
-    centres = rng.uniform(40.0, SIDE - 40.0, (CLUSTERS, 2))
-    offsets = rng.normal(0.0, CLUSTER_SPREAD, (m, 2))
-    return np.clip(centres[np.arange(m) % CLUSTERS] + offsets, 0.0, SIDE)
+    centres = rng.uniform(40.0, SIDE - 40.0, (clusters, 2))
+    offsets = rng.normal(0.0, spread, (m, 2))
+    return np.clip(centres[np.arange(m) % clusters] + offsets, 0.0, SIDE)
 
 
 def reward_mission(Y: np.ndarray, rewards: np.ndarray, deadline: float, agents: int,
@@ -188,12 +189,13 @@ as deep as the targets, which holds every visit order; it is at the optimum on {
 # ------------------------------------------------------------------------------ table-2.3
 
 
-def table_2_3_missions(layout: str, count: int) -> list[Any]:
+def table_2_3_missions(layout: str, count: int, clusters: int = CLUSTERS,
+                       spread: float = CLUSTER_SPREAD) -> list[Any]:
     """Section 2.10's random missions of one layout (seeds 2300 + k)."""
     missions = []
     for k in range(count):
         rng = np.random.default_rng(2300 + k)
-        Y = random_targets(rng, TABLE_2_3_TARGETS, layout)
+        Y = random_targets(rng, TABLE_2_3_TARGETS, layout, clusters, spread)
         lam = rng.uniform(*TABLE_2_3_REWARD, len(Y))
         missions.append(reward_mission(Y, lam, TABLE_2_3_DEADLINE, TABLE_2_3_AGENTS,
                                        f"{layout} {k + 1}"))
