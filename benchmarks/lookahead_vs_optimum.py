@@ -1,13 +1,14 @@
-"""Full-depth look-ahead against the exact optimum: one agent, 7 random targets, look-ahead 7
-(or ``--lookahead K``), on the instances of tests/test_crh.py (seed 5), with the active sets
-of Lemma 2.1 (2.23) or by their definition (2.19) (``--active exact``,
+"""Full-depth look-ahead against the exact optimum: one agent (or a team of ``--agents N``,
+against :func:`policies.mrcp_optimum.optimal_team`), 7 random targets, look-ahead 7 (or
+``--lookahead K``), on the instances of tests/test_crh.py (seed 5), with the active sets of
+Lemma 2.1 (2.23) or by their definition (2.19) (``--active exact``,
 :func:`policies.crh_terms.arc_targets`), with the thesis's tree (the defaults) or the visit tree
 over every open target (``--tree visits --headings all``, which holds every visit order).
 
     python benchmarks/lookahead_vs_optimum.py [--instances 12] [--active lemma|exact] [--lookahead 7]
                                               [--rewards random|lambda|equal] [--seed 5]
                                               [--tree hops|visits] [--headings active|all]
-                                              [--no-prune]
+                                              [--no-prune] [--agents 1]
 
 ``--rewards``: lambda ~ U(2, 12) and D ~ U(100, 400) (``random``, the default), lambda ~
 U(2, 12) and D = 300 (``lambda``), or lambda = 10 and D = 300 (``equal``).
@@ -29,8 +30,8 @@ import policies.crh as crh  # noqa: E402
 from models.mrcp import run_mrcp  # noqa: E402
 from policies.crh import Crh  # noqa: E402
 from policies.crh_terms import active_targets, arc_targets  # noqa: E402
-from policies.mrcp_optimum import optimal_order  # noqa: E402
-from test_crh import one_agent  # noqa: E402
+from policies.mrcp_optimum import optimal_team  # noqa: E402
+from test_crh import team  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -42,6 +43,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--tree", choices=crh.TREES, default="hops")
     parser.add_argument("--headings", choices=crh.HEADING_SETS, default="active")
+    parser.add_argument("--agents", type=int, default=1,
+                        help="team size; agents after the first start at random points")
     parser.add_argument("--no-prune", action="store_true",
                         help="expand every subtree (no branch and bound; same decisions, slower)")
     args = parser.parse_args(argv)
@@ -63,17 +66,19 @@ def main(argv=None) -> int:
             D = np.full(7, 300.0)
         if args.rewards == "equal":
             lam = np.full(7, 10.0)
-        best = optimal_order(x, Y, lam, D)
+        starts = np.vstack([x, rng.uniform(0, 100, (args.agents - 1, 2))])
+        best = optimal_team(starts, Y, lam, D)
         policy = Crh(lookahead=args.lookahead, active=args.active, tree=args.tree,
                      headings=args.headings)
         if args.no_prune:
             policy.planner = crh.Planner(policy.params, prune=False)
         started = time.perf_counter()
-        run = run_mrcp(one_agent(x, Y, lam, D), policy).summary
+        run = run_mrcp(team(starts, Y, lam, D), policy).summary
         wall.append(time.perf_counter() - started)
         gaps.append(1.0 - run["total_reward"] / best.reward)
-        print(f"gap {100 * gaps[-1]:7.4f}%  CRH order {run['tours'][0]}  optimal {list(best.order)}  "
-              f"headed for {[d.targets[0] for d in policy.decisions]}")
+        print(f"gap {100 * gaps[-1]:7.4f}%  CRH tours {run['tours']}  optimal "
+              f"{[list(o) for o in best.orders]}  headed for "
+              f"{[d.targets for d in policy.decisions]}")
     gaps = np.array(gaps)
     print(f"look-ahead {args.lookahead} ({args.tree}, {args.headings} headings), {args.rewards} rewards, "
           f"{'exact (2.19)' if args.active == 'exact' else 'Lemma 2.1'} "

@@ -1,5 +1,6 @@
 """The exact optimum of a one-agent MRCP (thesis Chapter 2): the visiting order of every target
-that maximizes the total reward (2.4), sum_i lambda_i phi_i(tau_i), with the discount (2.1).
+that maximizes the total reward (2.4), sum_i lambda_i phi_i(tau_i), with the discount (2.1);
+and, over every assignment of the targets, of a small team (:func:`optimal_team`).
 
 The reference of Figure 2.13 ("the optimal path ... obtained through an exhaustive search") and
 of the look-ahead checks. Dynamic programming over (set of visited targets, last target), as
@@ -18,6 +19,7 @@ every target known at t = 0 (the time since it appeared is tau_i).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,3 +116,43 @@ def optimal_order(x: np.ndarray, Y: np.ndarray, lam: np.ndarray | float, D: np.n
         at, k = parent, parent_label
     return Optimum(tuple(order[::-1]), float(best), tuple(times[::-1]),
                    sum(len(v) for v in states.values()))
+
+
+@dataclass(frozen=True)
+class TeamOptimum:
+    """The optimal assignment of the targets to a team: each agent's visiting order (target
+    indexes) and the total reward."""
+
+    orders: tuple[tuple[int, ...], ...]
+    reward: float
+
+
+def optimal_team(starts: np.ndarray, Y: np.ndarray, lam: np.ndarray | float,
+                 D: np.ndarray | float, alpha: np.ndarray | float = 1.0, beta: float = 0.0,
+                 V: np.ndarray | float = 1.0) -> TeamOptimum:
+    """The exact optimum of n agents (starts (n, 2), speeds V) over every assignment of the m
+    targets to the agents (n^m of them) with each agent's part in its :func:`optimal_order`:
+    once assigned, the agents' rewards are independent, and between targets a straight leg is
+    the fastest path. For small teams and missions only (about n^m (2^m m) work)."""
+    starts, Y = np.asarray(starts, float), np.asarray(Y, float)
+    n, m = len(starts), len(Y)
+    lam, D, alpha = _per_target(m, lam, D, alpha)
+    speeds = np.broadcast_to(np.asarray(V, float), (n,))
+    parts: dict[tuple[int, int], Optimum] = {}
+
+    def part(agent: int, mask: int) -> Optimum:
+        if (agent, mask) not in parts:
+            idx = [i for i in range(m) if mask >> i & 1]
+            best = optimal_order(starts[agent], Y[idx], lam[idx], D[idx], alpha[idx], beta,
+                                 float(speeds[agent]))
+            parts[agent, mask] = Optimum(tuple(idx[i] for i in best.order), best.reward,
+                                         best.times, best.labels)
+        return parts[agent, mask]
+
+    best = TeamOptimum(tuple(() for _ in range(n)), -np.inf if m else 0.0)
+    for assign in itertools.product(range(n), repeat=m):
+        masks = [sum(1 << i for i in range(m) if assign[i] == a) for a in range(n)]
+        reward = sum(part(a, masks[a]).reward for a in range(n))
+        if reward > best.reward:
+            best = TeamOptimum(tuple(part(a, masks[a]).order for a in range(n)), float(reward))
+    return best

@@ -25,17 +25,21 @@ from policies.crh_terms import (
     sparsity,
     travel_cost,
 )
-from policies.mrcp_optimum import optimal_order
+from policies.mrcp_optimum import optimal_order, optimal_team
 
 SPACE = ((0.0, 100.0), (0.0, 100.0))
 
 
-def one_agent(x, Y, lam, D) -> MrcpMissionSpec:
+def team(starts, Y, lam, D) -> MrcpMissionSpec:
+    """Point targets, unit-speed agents at ``starts`` (n, 2), the base at the first start."""
     targets = tuple(RewardTargetSpec((float(a), float(b)), float(l), float(d))
                     for (a, b), l, d in zip(Y, lam, D))
-    start = (float(x[0]), float(x[1]))
-    return MrcpMissionSpec(space=SPACE, base=start, targets=targets,
-                           agents=(RewardAgentSpec(start),))
+    agents = tuple(RewardAgentSpec((float(a), float(b))) for a, b in starts)
+    return MrcpMissionSpec(space=SPACE, base=agents[0].start, targets=targets, agents=agents)
+
+
+def one_agent(x, Y, lam, D) -> MrcpMissionSpec:
+    return team([x], Y, lam, D)
 
 
 def order_rewards(x, Y, lam, D, alpha=1.0):
@@ -226,6 +230,20 @@ def test_branch_and_bound_decides_as_the_full_tree(seed, agents, m, K, tree, dea
     P = np.array(view.positions())
     value, control, *_ = pruned.best(0.0, P, mask, K)
     assert (value, control) == full.best(0.0, P, mask, K)[:2]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 3), st.integers(2, 5))
+def test_full_visit_tree_is_optimal_for_a_team(seed, n, m):
+    """Two or three agents from different starts: each level of the visit tree ends at the next
+    collection and the others' partial legs are kept, so as deep as the targets the tree holds
+    every assignment of the targets with every order, and the CRH collects the team optimum."""
+    rng = np.random.default_rng(seed)
+    Y, starts = rng.uniform(0, 100, (m, 2)), rng.uniform(0, 100, (n, 2))
+    lam, D = rng.uniform(2, 12, m), rng.uniform(50, 300, m)
+    best = optimal_team(starts, Y, lam, D).reward
+    got = run_mrcp(team(starts, Y, lam, D), Crh(lookahead=m, **VISIT_TREE)).summary["total_reward"]
+    assert got == pytest.approx(best, rel=1e-6)
 
 
 def test_full_lookahead_misses_a_cluster_behind_a_nearer_target():

@@ -15,7 +15,7 @@ from analysis.experiments_lookahead import reward_mission, table_2_3_missions
 from models.mrcp import MrcpSystem, MrcpView, run_mrcp
 from policies.crh import Crh, CrhParams, Planner
 from policies.crh_terms import two_opt_path
-from policies.mrcp_optimum import optimal_order, order_reward
+from policies.mrcp_optimum import optimal_order, optimal_team, order_reward
 
 
 @st.composite
@@ -39,6 +39,28 @@ def test_exact_optimum_equals_brute_force_over_permutations(instance):
     assert best.reward == pytest.approx(brute, rel=1e-12)
     assert sorted(best.order) == list(range(len(Y)))
     assert order_reward(x, Y, lam, D, alpha, beta, best.order) == pytest.approx(best.reward)
+
+
+@settings(max_examples=12, deadline=None)
+@given(instances(2, 4), st.integers(0, 2**32 - 1))
+def test_team_optimum_equals_brute_force_over_assignments_and_orders(instance, seed):
+    """Two agents with different starts and speeds: the best over every split of the targets
+    and every order of each part, by enumeration."""
+    x, Y, lam, D, alpha, beta = instance
+    rng = np.random.default_rng(seed)
+    starts, V = np.vstack([x, rng.uniform(0, 100, 2)]), np.array([1.0, rng.uniform(0.5, 2.0)])
+    m = len(Y)
+    brute = -np.inf
+    for assign in itertools.product(range(2), repeat=m):
+        parts = [[i for i in range(m) if assign[i] == a] for a in range(2)]
+        brute = max(brute, sum(
+            max(order_reward(starts[a], Y, lam, D, alpha, beta, p, V[a])
+                for p in itertools.permutations(parts[a])) for a in range(2)))
+    best = optimal_team(starts, Y, lam, D, alpha, beta, V)
+    assert best.reward == pytest.approx(brute, rel=1e-12)
+    assert sorted(i for order in best.orders for i in order) == list(range(m))
+    assert sum(order_reward(starts[a], Y, lam, D, alpha, beta, best.orders[a], V[a])
+               for a in range(2)) == pytest.approx(best.reward)
 
 
 def test_some_states_keep_several_pareto_labels_and_the_optimum_is_exact():
