@@ -215,12 +215,8 @@ def test_branch_and_bound_decides_as_the_full_tree(seed, agents, m, K, tree, dea
     the same control with the same value as the full tree, here with deadlines long and short
     enough that rewards hit zero within the tree (the case where subtrees tie at 0)."""
     rng = np.random.default_rng(seed)
-    Y = rng.uniform(0, 100, (m, 2))
-    targets = tuple(RewardTargetSpec((float(a), float(b)), float(l), float(d))
-                    for (a, b), l, d in zip(Y, rng.uniform(2, 12, m), rng.uniform(*deadlines, m)))
-    starts = rng.uniform(0, 100, (agents, 2))
-    mission = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets,
-                              agents=tuple(RewardAgentSpec((float(a), float(b))) for a, b in starts))
+    Y, lam, D = rng.uniform(0, 100, (m, 2)), rng.uniform(2, 12, m), rng.uniform(*deadlines, m)
+    mission = team(rng.uniform(0, 100, (agents, 2)), Y, lam, D)
     params = CrhParams(lookahead=K, tree=tree[0], headings=tree[1])
     view = MrcpView(MrcpSystem(mission, 0))
     pruned, full = Planner(params), Planner(params, prune=False)
