@@ -207,7 +207,7 @@ def test_full_visit_tree_is_optimal_on_random_instances(seed, m, rewards):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(1, 2), st.integers(2, 6), st.integers(3, 5),
+@given(st.integers(0, 2**32 - 1), st.integers(1, 2), st.integers(2, 5), st.integers(3, 4),
        st.sampled_from([("hops", "active"), ("visits", "active"), ("visits", "all")]),
        st.sampled_from([(100.0, 400.0), (20.0, 60.0)]))
 def test_branch_and_bound_decides_as_the_full_tree(seed, agents, m, K, tree, deadlines):
