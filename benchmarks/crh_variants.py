@@ -44,6 +44,8 @@ def main(argv=None) -> int:
     if key not in CrhParams.__dataclass_fields__ or key == "lookahead":
         parser.error(f"--set: {key!r} is not a CrhParams field other than lookahead")
     default = getattr(CrhParams(), key)
+    if default is None:
+        parser.error(f"--set: {key!r} has no default to compare with")
     variants = {"thesis": {}, "variant": {key: type(default)(value)}}
     label = f"{key}={value} against {key}={default}"
 

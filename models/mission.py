@@ -490,7 +490,14 @@ def _agent(value: object, where: str, kind: str, space: _Space, base: BaseSpec |
         deliver_rate = _nonnegative(table.get("deliver_rate", 0.0), f"{where}.deliver_rate")
     _rate(deliver_rate, f"{where}.deliver_rate")
     motion = _motion(_required(table, "motion", where), f"{where}.motion", space)
+    # Loops and closed curves are laid out leg by leg, lap by lap, up to the horizon: too many
+    # of them is an error, not a hang (a loop of length 0 stays put).
     if isinstance(motion, WaypointsSpec):
+        legs = loop_legs(motion.points, speed, horizon) if motion.loop else 0.0
+        if legs > MAX_LOOP_LEGS:
+            raise MissionError(f"{where}.motion.points", f"the loop is so short that flying it "
+                                                         f"until the horizon takes {legs:.3g} "
+                                                         f"legs, more than {MAX_LOOP_LEGS} legs")
         # A start away from points[0] is allowed: the agent first flies start -> points[0].
         return AgentSpec(start if start is not None else motion.points[0], speed, motion,
                          deliver_rate)
@@ -507,7 +514,7 @@ def _agent(value: object, where: str, kind: str, space: _Space, base: BaseSpec |
         origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
     extent = _check_curve_inside(motion, origin, f"{where}.motion", space)
     laps = horizon * speed / (2.0 * extent) if extent > 0.0 else 0.0
-    if laps > MAX_LOOP_LEGS:  # the crossings are laid out lap by lap: an error, not a hang
+    if laps > MAX_LOOP_LEGS:
         raise MissionError(f"{where}.motion", f"flying the curve until the horizon at speed "
                                               f"{speed!r} takes at least {laps:.3g} laps, more "
                                               f"than {MAX_LOOP_LEGS}")
@@ -558,26 +565,11 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
     _bounded(horizon, "horizon", _MIN_RANGE * crossing, math.inf,
              f"a horizon under {_MIN_RANGE:g} of the time the fastest agent takes to cross the "
              f"space ({crossing:.3g}) is numerically zero")
-    for j, agent in enumerate(agents):
-        _check_loop(agent, horizon, f"agents[{j}].motion.points")
     extra = dict(_table(table.get("extra", {}), "extra"))
     return MissionSpec(kind=kind, horizon=horizon,
                        space=((space.xmin, space.xmax), (space.ymin, space.ymax)),
                        targets=targets, agents=agents, base=base, q=q, objective=objective,
                        name=name, seed=seed, extra=extra)
-
-
-def _check_loop(agent: AgentSpec, horizon: float, where: str) -> None:
-    """A looping tour so short that reaching the horizon takes more than
-    :data:`models.motion.MAX_LOOP_LEGS` legs (e.g. two points 1e-12 apart) is an error, not a
-    hang; a loop of length 0 stays put. (Closed curves get the same bound on laps, :func:`_agent`.)"""
-    motion = agent.motion
-    if not (isinstance(motion, WaypointsSpec) and motion.loop):
-        return
-    legs = loop_legs(motion.points, agent.speed, horizon)
-    if legs > MAX_LOOP_LEGS:
-        raise MissionError(where, f"the loop is so short that flying it until the horizon takes "
-                                  f"{legs:.3g} legs, more than {MAX_LOOP_LEGS} legs")
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:

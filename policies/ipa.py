@@ -159,13 +159,11 @@ class IPAEstimator:
             # near the mode's ends, often closer than the objective's grading reaches: it depends
             # on positions only, so it is integrated on a mesh graded as deep as needed
             idle = self._idle(seg)
-            levels = self._idling_levels(seg, idle) if idle else None
-            if levels == (quadrature.GRADING_LEVELS,) * 2:
-                t3, w3 = seg.nodes, seg.weights  # the segment's own rule
-            elif idle:
-                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
-            else:
-                t3, w3 = np.empty(0), np.empty(0)
+            t3, w3 = np.empty(0), np.empty(0)
+            if idle:
+                levels = self._idling_levels(seg, idle)
+                t3, w3 = ((seg.nodes, seg.weights) if levels == (quadrature.GRADING_LEVELS,) * 2
+                          else quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels))
             S, D, S3, D3 = self._paths(seg, idle, t3)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:

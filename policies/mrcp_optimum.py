@@ -149,7 +149,7 @@ def optimal_team(starts: np.ndarray, Y: np.ndarray, lam: np.ndarray | float,
                                          best.times, best.labels)
         return parts[agent, mask]
 
-    best = TeamOptimum(tuple(() for _ in range(n)), -np.inf if m else 0.0)
+    best = TeamOptimum((), -np.inf)  # every assignment beats it, the empty one of m = 0 too
     for assign in itertools.product(range(n), repeat=m):
         masks = [sum(1 << i for i in range(m) if assign[i] == a) for a in range(n)]
         reward = sum(part(a, masks[a]).reward for a in range(n))
