@@ -127,26 +127,34 @@ class CellTable:
         self._integral = np.einsum("ml,cl...->cm...", _integral_coefficients(order), values) * scale
         self._interpolant = np.einsum("ml,cl...->cm...", _to_legendre(order), values)
 
-    def _locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cell index of each x and its reference coordinate in [-1, 1]."""
+    def locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cell index of each x (flattened) and the Legendre basis at its reference
+        coordinate in [-1, 1]: what :meth:`at` needs. Tables on the same edges and order share
+        it, so one located set of points serves several of them."""
+        x = np.asarray(x, float).ravel()
         k = cell_of(self.edges, x, self.half.size)
-        return k, (x - self.mid[k]) / self.half[k]
+        return k, legendre_basis((x - self.mid[k]) / self.half[k], self.order)
+
+    def at(self, located: tuple[np.ndarray, np.ndarray], derivative: bool = False) -> np.ndarray:
+        """F (or, with ``derivative``, f as interpolated in its cell) at points from
+        :meth:`locate`, shape (n,) + tail."""
+        k, basis = located
+        if derivative:
+            return np.einsum("nm,nm...->n...", basis[:, :-1], self._interpolant[k])
+        return self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
 
     def both(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F(x) and f(x) as interpolated in its cell (F's derivative), each of shape
         ``x.shape + tail``, from one evaluation of the Legendre basis."""
         x = np.asarray(x, float)
-        k, y = self._locate(x.ravel())
-        basis = legendre_basis(y, self.order)
-        F = self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
-        f = np.einsum("nm,nm...->n...", basis[:, :-1], self._interpolant[k])
+        located = self.locate(x)
+        F, f = self.at(located), self.at(located, derivative=True)
         return F.reshape(x.shape + F.shape[1:]), f.reshape(x.shape + f.shape[1:])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
         x = np.asarray(x, float)
-        k, y = self._locate(x.ravel())
-        out = self.at_edges[k] + np.einsum("nm,nm...->n...", legendre_basis(y, self.order), self._integral[k])
+        out = self.at(self.locate(x))
         return out.reshape(x.shape + out.shape[1:])
 
 

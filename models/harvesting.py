@@ -247,14 +247,22 @@ class HarvestingSystem:
         """X' (M,), Z' (M, N), Y' (M,) at time t under ``mode``: the right-hand sides of (4.5),
         (4.7), (4.9) (smooth inflow only; packets are jumps)."""
         sigma = np.array([float(arr.rate(t)) for arr in self.arrivals])
-        dX, dZ, dY = sigma.copy(), np.zeros((self.M, self.N)), np.zeros(self.M)
-        for i in np.flatnonzero(mode.connected >= 0):
+        dX, dZ, dY = self.flows(t, mode, np.arange(self.M), np.arange(self.N))
+        return dX + sigma, dZ, dY
+
+    def flows(self, t: float, mode: Mode, targets: np.ndarray, agents: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The part of :meth:`rates` that moves data (all but the inflow sigma_i), from the
+        collections at ``targets`` and the deliveries of ``agents`` only: what an event that
+        changes only those entries of the mode changes."""
+        dX, dZ, dY = np.zeros(self.M), np.zeros((self.M, self.N)), np.zeros(self.M)
+        for i in targets[mode.connected[targets] >= 0]:
             c = mode.connected[i]
-            collect = sigma[i] if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
+            collect = float(self.arrivals[i].rate(t)) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
             dX[i] -= collect
             dZ[i, c] += collect
         if self.delivers:
-            for j in np.flatnonzero(mode.at_base):
+            for j in agents[mode.at_base[agents]]:
                 d = float(np.linalg.norm(self._at(j, t) - self.wB))
                 out = self.beta[j] * max(0.0, 1.0 - d / self.rB[j])
                 rows = np.flatnonzero(mode.z_positive[:, j])

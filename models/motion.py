@@ -306,6 +306,11 @@ class CurveShape(ABC):
     def tangent_gradient(self, rho: np.ndarray) -> np.ndarray:
         """d(dx/drho)/dTheta at fixed rho, shape rho.shape + (2, P)."""
 
+    def tangent_and_point_gradient(self, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tangent` and :meth:`point_gradient` together (what ds/dTheta needs; a shape
+        may share their trigonometric terms)."""
+        return self.tangent(rho), self.point_gradient(rho)
+
 
 class Ellipse(CurveShape):
     """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
@@ -328,7 +333,10 @@ class Ellipse(CurveShape):
 
     def tangent(self, rho):
         rho = np.asarray(rho, float)
-        return np.stack((-self.a * np.sin(rho), self.b * np.cos(rho)), axis=-1) @ self.R.T
+        return self._tangent_from(np.cos(rho), np.sin(rho))
+
+    def _tangent_from(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.stack((-self.a * s, self.b * c), axis=-1) @ self.R.T
 
     def curvature_vector(self, rho):
         return self.center - self.point(rho)
@@ -352,6 +360,11 @@ class Ellipse(CurveShape):
     def point_gradient(self, rho):
         rho = np.asarray(rho, float)
         return self._local_gradient(np.cos(rho), np.sin(rho), None)
+
+    def tangent_and_point_gradient(self, rho):
+        rho = np.asarray(rho, float)
+        c, s = np.cos(rho), np.sin(rho)
+        return self._tangent_from(c, s), self._local_gradient(c, s, None)
 
     def tangent_gradient(self, rho):
         rho = np.asarray(rho, float)
@@ -429,8 +442,11 @@ class FourierCurve(CurveShape):
 
     def tangent(self, rho):
         ax, ay = self._args(rho)
+        return self._tangent_from(np.cos(ax), np.cos(ay))
+
+    def _tangent_from(self, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
         kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
-        return np.stack((np.cos(ax) @ (self.a * kx), np.cos(ay) @ (self.b * ky)), axis=-1)
+        return np.stack((cx @ (self.a * kx), cy @ (self.b * ky)), axis=-1)
 
     def curvature_vector(self, rho):
         ax, ay = self._args(rho)
@@ -450,9 +466,11 @@ class FourierCurve(CurveShape):
         """Columns a, b, phase_x, phase_y (the order of :attr:`parameters`); x depends on the
         a's and phase_x's only, y on the b's and phase_y's."""
         ax, ay = self._args(rho)
+        return self._gradient_from(np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay), tangent)
+
+    def _gradient_from(self, sx, cx, sy, cy, tangent: bool) -> np.ndarray:
         na, nb = self.a.size, self.b.size
-        out = np.zeros(ax.shape[:-1] + (2, 2 * (na + nb)))
-        sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
+        out = np.zeros(sx.shape[:-1] + (2, 2 * (na + nb)))
         if tangent:  # d/dTheta of sum a_n k_n cos(k_n rho + phase_n)
             kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
             out[..., 0, :na], out[..., 0, na + nb:2 * na + nb] = kx * cx, -(self.a * kx) * sx
@@ -467,6 +485,11 @@ class FourierCurve(CurveShape):
 
     def tangent_gradient(self, rho):
         return self._gradient(rho, tangent=True)
+
+    def tangent_and_point_gradient(self, rho):
+        ax, ay = self._args(rho)
+        sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
+        return self._tangent_from(cx, cy), self._gradient_from(sx, cx, sy, cy, tangent=False)
 
 
 class CurveMotion(Motion):
@@ -528,13 +551,12 @@ class CurveMotion(Motion):
         (A.31): rho held fixed, ds/dTheta = dx/dTheta.
         """
         t = np.atleast_1d(np.asarray(t, float))
-        rho = self.rho(t)
-        grad = self.shape.point_gradient(rho)
+        rho, located = self._phase(t)
         if not exact:
-            return grad
+            return self.shape.point_gradient(rho)
+        tangent, grad = self.shape.tangent_and_point_gradient(rho)
         lap = np.floor(self.speed * t / self.length)
-        dS = self.arc_gradient_to(rho) + lap[:, None] * self.length_gradient
-        tangent = self.shape.tangent(rho)
+        dS = self._arc_gradient.at(located) + lap[:, None] * self.length_gradient  # S's cells
         drho = -dS / np.linalg.norm(tangent, axis=-1)[:, None]
         return grad + tangent[:, :, None] * drho[:, None, :]
 
@@ -545,6 +567,11 @@ class CurveMotion(Motion):
     def rho(self, t: np.ndarray) -> np.ndarray:
         """rho(t) within the current lap, in [0, period) (read-only; the last RHO_MEMO calls are
         memoized, as positions, velocities and gradients are usually asked at the same times)."""
+        return self._phase(t)[0]
+
+    def _phase(self, t: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """rho(t) and where it lies in the arc-length tables (:meth:`des.quadrature.CellTable.locate`;
+        the dS/dTheta table has the same cells, so it shares them), memoized."""
         t = np.asarray(t, float)
         key = t.tobytes() + bytes(str(t.shape), "ascii")
         if key in self._rho_memo:
@@ -560,16 +587,19 @@ class CurveMotion(Motion):
         rho = np.minimum(np.maximum(rho, e0), e1)
         tol = 4.0 * EPS * self.length
         for _ in range(6):  # quadratic convergence: one step, then the check, from the Hermite start
-            S, speed = self._arc.both(rho)
-            err = S - s
+            located = self._arc.locate(rho)
+            err = self._arc.at(located).reshape(s.shape) - s
             if np.all(np.abs(err) <= tol):
                 break
+            speed = self._arc.at(located, derivative=True).reshape(s.shape)
             rho = np.minimum(np.maximum(rho - err / speed, e0), e1)
+        else:
+            located = self._arc.locate(rho)
         rho.setflags(write=False)
         if len(self._rho_memo) >= self.RHO_MEMO:
             del self._rho_memo[next(iter(self._rho_memo))]  # the oldest
-        self._rho_memo[key] = rho
-        return rho
+        self._rho_memo[key] = (rho, located)
+        return rho, located
 
     def position(self, t):
         return self.shape.point(self.rho(t))

@@ -272,8 +272,11 @@ class IPAEstimator:
         new = view.mode
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
-            fX0, fZ0, fY0 = s.rates(t, self.mode)
-            fX1, fZ1, fY1 = s.rates(t, new)
+            old = self.mode  # f(tau-) - f(tau+) is nonzero only where the mode changed
+            targets = np.flatnonzero((old.connected != new.connected) | (old.empty != new.empty))
+            agents = np.flatnonzero((old.at_base != new.at_base) | (old.z_positive != new.z_positive).any(axis=0))
+            fX0, fZ0, fY0 = s.flows(t, old, targets, agents)
+            fX1, fZ1, fY1 = s.flows(t, new, targets, agents)
             self.dX += (fX0 - fX1)[:, None] * tau
             self.dZ += (fZ0 - fZ1)[:, :, None] * tau
             self.dY += (fY0 - fY1)[:, None] * tau
