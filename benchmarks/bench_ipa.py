@@ -1,10 +1,11 @@
 """Cost of one IPA gradient against one plain simulation and against central finite
 differences, measured side by side in one run, on a mission whose agents fly curves.
 
-    python benchmarks/bench_ipa.py [--repeats 5]
+    python benchmarks/bench_ipa.py [--repeats 5] [--case-iii ellipse|fourier]
 
 The mission is examples/case-ii.toml with each agent's waypoint tour replaced by an ellipse
-through the base (Fourier with 2 harmonics for agent 1), so that Theta has 5 + 8 entries.
+through the base (Fourier with 2 harmonics for agent 1), so that Theta has 5 + 8 entries;
+with ``--case-iii`` it is the start curves of table-4.4's elliptical or Fourier row instead.
 """
 
 from __future__ import annotations
@@ -41,8 +42,15 @@ def curve_mission():
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--case-iii", choices=("ellipse", "fourier"))
     args = parser.parse_args(argv)
-    mission = curve_mission()
+    if args.case_iii:
+        from analysis.experiments_optimized import HARMONICS, load_example
+        from policies.optimize import starting_mission
+
+        mission = starting_mission(load_example("case-iii.toml"), args.case_iii, HARMONICS)
+    else:
+        mission = curve_mission()
     theta = theta_of(mission)
     plain, ipa, fd = [], [], []
     for _ in range(args.repeats):
