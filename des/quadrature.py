@@ -143,14 +143,6 @@ class CellTable:
             return np.einsum("nm,nm...->n...", basis[:, :-1], self._interpolant[k])
         return self.at_edges[k] + np.einsum("nm,nm...->n...", basis, self._integral[k])
 
-    def both(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """F(x) and f(x) as interpolated in its cell (F's derivative), each of shape
-        ``x.shape + tail``, from one evaluation of the Legendre basis."""
-        x = np.asarray(x, float)
-        located = self.locate(x)
-        F, f = self.at(located), self.at(located, derivative=True)
-        return F.reshape(x.shape + F.shape[1:]), f.reshape(x.shape + f.shape[1:])
-
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
         x = np.asarray(x, float)

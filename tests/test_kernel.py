@@ -389,7 +389,7 @@ class TestQuadrature:
         scale = max(1.0, float(np.polynomial.Polynomial(np.abs(coefs)).integ()(2.0)) * 2)
         np.testing.assert_allclose(table(x)[:, 0], P(x) - P(-1.0), rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(table(x)[:, 1], -table(x)[:, 0], rtol=0, atol=1e-300)
-        np.testing.assert_allclose(table.both(x)[1][:, 0], p(x), rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(table.at(table.locate(x), derivative=True)[:, 0], p(x), rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(table.at_edges[:, 0], P(edges) - P(-1.0), rtol=0, atol=1e-12 * scale)
 
     @settings(max_examples=60, deadline=None)
@@ -405,8 +405,9 @@ class TestQuadrature:
         table = quadrature.CellTable(np.cos, np.linspace(0.0, 10.0, 201), 10)
         x = np.random.default_rng(2).uniform(0.0, 10.0, 500)
         np.testing.assert_allclose(table(x), np.sin(x), rtol=0, atol=5e-15)
-        np.testing.assert_allclose(table.both(x)[0], table(x), rtol=0, atol=0)
-        np.testing.assert_allclose(table.both(x)[1], np.cos(x), rtol=0, atol=5e-15)
+        located = table.locate(x)
+        np.testing.assert_allclose(table.at(located), table(x), rtol=0, atol=0)
+        np.testing.assert_allclose(table.at(located, derivative=True), np.cos(x), rtol=0, atol=5e-15)
 
     @pytest.mark.parametrize("delta", [1e-1, 1e-4, 1e-8, 0.0])
     @pytest.mark.parametrize("graded", [True, False])
