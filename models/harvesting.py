@@ -243,22 +243,16 @@ class HarvestingSystem:
     def mode(self) -> Mode:
         return Mode(self.connected.copy(), self.empty.copy(), self.at_base.copy(), self.z_positive.copy())
 
-    def rates(self, t: float, mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """X' (M,), Z' (M, N), Y' (M,) at time t under ``mode``: the right-hand sides of (4.5),
-        (4.7), (4.9) (smooth inflow only; packets are jumps)."""
-        sigma = np.array([float(arr.rate(t)) for arr in self.arrivals])
-        dX, dZ, dY = self.flows(t, mode, np.arange(self.M), np.arange(self.N))
-        return dX + sigma, dZ, dY
-
     def flows(self, t: float, mode: Mode, targets: np.ndarray, agents: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The part of :meth:`rates` that moves data (all but the inflow sigma_i), from the
-        collections at ``targets`` and the deliveries of ``agents`` only: what an event that
-        changes only those entries of the mode changes."""
+        """The flows that move data at time t under ``mode``: the right-hand sides of (4.5),
+        (4.7), (4.9) without the inflow sigma_i (packets are jumps), as X' (M,), Z' (M, N),
+        Y' (M,), from the collections at ``targets`` and the deliveries of ``agents`` only (all
+        of them give the whole flow; the entries an event changes give what it changes)."""
         dX, dZ, dY = np.zeros(self.M), np.zeros((self.M, self.N)), np.zeros(self.M)
         for i in targets[mode.connected[targets] >= 0]:
             c = mode.connected[i]
-            collect = float(self.arrivals[i].rate(t)) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
+            collect = self._sigma(i, t) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
             dX[i] -= collect
             dZ[i, c] += collect
         if self.delivers:

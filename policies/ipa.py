@@ -299,7 +299,7 @@ class IPAEstimator:
             unit = rel / np.linalg.norm(rel)
             return -(unit @ self.ds(j, at)[0]) / float(unit @ s.motions[j].velocity(at)[0])
         if event.kind == "xi0":  # guard X_i (4.40): X_i' = sigma_i - what leaves it
-            rate = s.arrivals[i].rate(t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
+            rate = float(s.arrivals[i].rate(t)) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
             return -self.dX[i] / rate
         if event.kind == "zeta0":  # guard Z_ij (4.60): what target i and agent j move
             rate = s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
