@@ -62,6 +62,13 @@ class Mode:
     at_base: np.ndarray  # (N,) agent j in the base's range
     z_positive: np.ndarray  # (M, N) Z_ij > 0 (delivered while at the base)
 
+    def changes(self, other: "Mode") -> tuple[np.ndarray, np.ndarray]:
+        """The targets whose collection and the agents whose delivery differ in ``other``:
+        the only flows (:meth:`HarvestingSystem.flows`) that can differ between the two."""
+        targets = np.flatnonzero((self.connected != other.connected) | (self.empty != other.empty))
+        agents = np.flatnonzero((self.at_base != other.at_base) | (self.z_positive != other.z_positive).any(axis=0))
+        return targets, agents
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -223,7 +230,8 @@ class HarvestingSystem:
         d = float(np.linalg.norm(self._at(j, t) - self.w[i]))
         return max(0.0, 1.0 - d / self.r[i, j])
 
-    def _sigma(self, i: int, t: float) -> float:
+    def sigma(self, i: int, t: float) -> float:
+        """sigma_i(t), the smooth inflow of target i (4.5)."""
         return float(self.arrivals[i].rate(t))
 
     def _reconnect(self, i: int) -> None:
@@ -252,7 +260,7 @@ class HarvestingSystem:
         dX, dZ, dY = np.zeros(self.M), np.zeros((self.M, self.N)), np.zeros(self.M)
         for i in targets[mode.connected[targets] >= 0]:
             c = mode.connected[i]
-            collect = self._sigma(i, t) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
+            collect = self.sigma(i, t) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
             dX[i] -= collect
             dZ[i, c] += collect
         if self.delivers:
@@ -400,7 +408,7 @@ class HarvestingSystem:
         packet_wake = (packet, None) if packet < self.T else None
         c = self.connected[i]
         if c < 0:
-            if self.empty[i] and self._sigma(i, self.time) > 0.0:
+            if self.empty[i] and self.sigma(i, self.time) > 0.0:
                 return (self.time, Event(self.time, "xi+", i, None, False))
             return packet_wake
         t_end = min(self._exit_time(i, c), packet, self.T)
@@ -431,7 +439,7 @@ class HarvestingSystem:
             return x0 + float(arr.cumulative(a, ts)[0]) - mu * float(motion.integral_p(w, r, a, ts)[0])
 
         def dX(t: float) -> float:
-            return self._sigma(i, t) - mu * self._p(i, c, t)
+            return self.sigma(i, t) - mu * self._p(i, c, t)
 
         start = a
         if x0 <= 0.0:
@@ -448,7 +456,7 @@ class HarvestingSystem:
     def _xi_plus_time(self, i: int, c: int, t_end: float) -> float | None:
         """When X_i = 0 stops being held: the first t with sigma_i(t) > mu p_ic(t) (4.5)."""
         t = self._rate_crossing(i, c, t_end, rising=True)
-        if t is None or self._sigma(i, t) <= self.RATE_TOL * self.mu[i, c]:  # X_i stays at 0
+        if t is None or self.sigma(i, t) <= self.RATE_TOL * self.mu[i, c]:  # X_i stays at 0
             return None
         return t
 
@@ -483,7 +491,7 @@ class HarvestingSystem:
         v, acc = motion.speed, motion.max_acceleration
 
         def g(t: float) -> float:
-            return sign * (mu * self._p(i, c, t) - self._sigma(i, t))
+            return sign * (mu * self._p(i, c, t) - self.sigma(i, t))
 
         def dg(t: float, right: bool = False) -> float:
             """g'(t); p's term is kept outside the disk (a conservative slope for the

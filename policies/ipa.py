@@ -273,8 +273,7 @@ class IPAEstimator:
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
             old = self.mode  # f(tau-) - f(tau+) is nonzero only where the mode changed
-            targets = np.flatnonzero((old.connected != new.connected) | (old.empty != new.empty))
-            agents = np.flatnonzero((old.at_base != new.at_base) | (old.z_positive != new.z_positive).any(axis=0))
+            targets, agents = old.changes(new)
             fX0, fZ0, fY0 = s.flows(t, old, targets, agents)
             fX1, fZ1, fY1 = s.flows(t, new, targets, agents)
             self.dX += (fX0 - fX1)[:, None] * tau
@@ -299,7 +298,7 @@ class IPAEstimator:
             unit = rel / np.linalg.norm(rel)
             return -(unit @ self.ds(j, at)[0]) / float(unit @ s.motions[j].velocity(at)[0])
         if event.kind == "xi0":  # guard X_i (4.40): X_i' = sigma_i - what leaves it
-            rate = float(s.arrivals[i].rate(t)) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
+            rate = s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
             return -self.dX[i] / rate
         if event.kind == "zeta0":  # guard Z_ij (4.60): what target i and agent j move
             rate = s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
