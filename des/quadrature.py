@@ -33,14 +33,18 @@ Levels = int | tuple[int, int]
 """Grading levels towards both ends, or (towards a, towards b)."""
 
 
+@lru_cache(maxsize=16)
 def _edges(a: float, b: float, max_panel: float, levels: Levels) -> np.ndarray:
     """Panel edges on [a, b]: uniform panels no longer than ``max_panel``, the two end panels
-    refined geometrically (ratio 0.15, ``levels`` times) towards a and b."""
+    refined geometrically (ratio 0.15, ``levels`` times) towards a and b. Read-only and cached:
+    a mode's rule, its running integrals and its interpolants all ask for the same edges."""
     la, lb = (levels, levels) if isinstance(levels, int) else levels
     uniform = np.linspace(a, b, _panels(a, b, max_panel) + 1)
     h0, h1 = uniform[1] - a, b - uniform[-2]
     ga, gb = GRADING_RATIO ** np.arange(1, la + 1), GRADING_RATIO ** np.arange(1, lb + 1)
-    return np.concatenate(([a], a + h0 * ga[::-1], uniform[1:-1], b - h1 * gb, [b]))
+    edges = np.concatenate(([a], a + h0 * ga[::-1], uniform[1:-1], b - h1 * gb, [b]))
+    edges.setflags(write=False)
+    return edges
 
 
 def _panels(a: float, b: float, max_panel: float) -> int:

@@ -557,8 +557,9 @@ class CurveMotion(Motion):
         tangent, grad = self.shape.tangent_and_point_gradient(rho)
         lap = np.floor(self.speed * t / self.length)
         dS = self._arc_gradient.at(located) + lap[:, None] * self.length_gradient  # S's cells
-        drho = -dS / np.linalg.norm(tangent, axis=-1)[:, None]
-        return grad + tangent[:, :, None] * drho[:, None, :]
+        drho = -dS / np.hypot(tangent[:, 0], tangent[:, 1])[:, None]
+        grad += tangent[:, :, None] * drho[:, None, :]
+        return grad
 
     def _arc_to(self, rho: np.ndarray) -> np.ndarray:
         """Arc length from 0 to rho in [0, period]."""

@@ -60,6 +60,10 @@ class IPAEstimator:
         self.integrals = np.zeros((4, size))  # int dJ1..dJ4 dt
         self.mode: Mode = system.mode()
         self._last: tuple[float, np.ndarray] = (-1.0, np.zeros(size))  # (time, tau') of the last event
+        if system.delivers:  # the disks of the idling product (4.15): targets, then the base
+            self._centers = np.vstack((system.w, system.wB[None, :]))
+            self._radii = np.vstack((system.r, system.rB[None, :])).T  # (N, M + 1)
+            self._speeds = np.array([motion.speed for motion in system.motions])
         system.view.on_segment(self._segment)
 
     # ---------------------------------------------------------------- geometry
@@ -72,11 +76,13 @@ class IPAEstimator:
         return out
 
     @staticmethod
-    def _distance_gradient(S: np.ndarray, D: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)."""
+    def _distance_gradient(S: np.ndarray, D: np.ndarray, w: np.ndarray, dist: np.ndarray | None = None
+                           ) -> np.ndarray:
+        """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)
+        (``dist``: |S - w| if known)."""
         rel = S - w
-        unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
-        return np.einsum("nk,nkp->np", unit, D)
+        dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
+        return np.einsum("nk,nkp->np", rel / dist[:, None], D)
 
     def _idle(self, seg: Segment) -> list[int]:
         """The agents with parameters that are out of every range for the whole mode (dI_j is 0
@@ -84,13 +90,10 @@ class IPAEstimator:
         s = self.system
         if not s.delivers:
             return []
-        out = []
-        for j in range(s.N):
-            mid = seg.S[j][seg.nodes.size // 2]
-            if (self.slices[j] is not None and np.all(np.linalg.norm(s.w - mid, axis=-1) > s.r[:, j])
-                    and np.linalg.norm(s.wB - mid) > s.rB[j]):
-                out.append(j)
-        return out
+        mid = seg.S[:, seg.nodes.size // 2]  # (N, 2)
+        out_of_targets = np.all(np.linalg.norm(s.w[:, None, :] - mid[None], axis=-1) > s.r, axis=0)
+        out_of_base = np.linalg.norm(mid - s.wB, axis=-1) > s.rB
+        return [j for j in np.flatnonzero(out_of_targets & out_of_base).tolist() if self.slices[j] is not None]
 
     def _idling_levels(self, seg: Segment, idle: list[int]) -> tuple[int, int]:
         """Grading levels towards each end of the mode for dJ3. With d_k^+ the smallest of
@@ -98,22 +101,16 @@ class IPAEstimator:
         Q grad d_k . s' / (1 + Q d_k^+): a feature of width max(d_k^+, 1 / Q) / v in time (1 / Q
         where the mode starts or ends on a range's boundary), which the panels must reach. The
         end nodes stand for the ends: d^+ changes by at most v times their offset."""
-        s = self.system
-        levels = [quadrature.GRADING_LEVELS, quadrature.GRADING_LEVELS]
-        centers = np.vstack((s.w, s.wB[None, :]))
-        offsets = (seg.nodes[0] - seg.start, seg.end - seg.nodes[-1])
-        for j in idle:
-            v = s.motions[j].speed
-            radii = np.append(s.r[:, j], s.rB[j])
-            ends = seg.S[j][[0, -1]]
-            dplus = np.linalg.norm(ends[:, None, :] - centers[None], axis=-1) - radii  # (2, M + 1)
-            for e, d in enumerate(dplus):
-                k = int(np.argmin(d))
-                log_q = float(np.log(np.maximum(np.delete(d, k), 1e-300)).sum())
-                width = max(d[k] / v - offsets[e], np.exp(-min(log_q, 700.0)) / v)
-                need = quadrature.levels_to_reach(width, seg.start, seg.end, QUAD_PANEL) + 1
-                levels[e] = max(levels[e], min(need, IDLING_LEVELS))
-        return levels[0], levels[1]
+        ends = seg.S[idle][:, [0, -1]]  # (J, 2, 2): each idle agent at the first and last node
+        dplus = np.linalg.norm(ends[:, :, None, :] - self._centers, axis=-1) - self._radii[idle][:, None, :]
+        d_k = dplus.min(axis=-1)  # (J, 2)
+        log_q = np.log(np.maximum(dplus, 1e-300)).sum(axis=-1) - np.log(np.maximum(d_k, 1e-300))
+        v = self._speeds[idle][:, None]
+        offsets = np.array([seg.nodes[0] - seg.start, seg.end - seg.nodes[-1]])
+        widths = np.maximum(d_k / v - offsets, np.exp(-np.minimum(log_q, 700.0)) / v)
+        return tuple(max(quadrature.GRADING_LEVELS,
+                         min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
+                     for w in widths.min(axis=0))
 
     def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
@@ -174,8 +171,8 @@ class IPAEstimator:
                 delta / v (delta the closest distance): the panels there are first graded
                 towards the closest approach."""
                 motion = s.motions[j]
-                values = self._distance_gradient(S[j], D[j], w)
-                dist = np.linalg.norm(S[j] - w, axis=-1)
+                dist = np.hypot(S[j][:, 0] - w[0], S[j][:, 1] - w[1])
+                values = self._distance_gradient(S[j], D[j], w, dist)
                 close = {}
                 if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
                     k = int(np.argmin(dist))
@@ -205,7 +202,7 @@ class IPAEstimator:
             self.integrals += self._integrals(seg, S, D, dX, dZ, dY)
             for j in range(s.N):
                 if D3[j] is not None:
-                    self.integrals[2] += w3 @ self._idling_gradient(j, S3[j], D3[j]) / s.objective.norm.M_I
+                    self.integrals[2] += self._idling_gradient(j, S3[j], D3[j], w3) / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
         for i, inc in dX.items():
             self.dX[i] += inc[-1]
@@ -238,33 +235,32 @@ class IPAEstimator:
         aX = a[:, None] * X
         c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
         for j in range(s.N):
-            if D[j] is not None:
-                g4 += w @ np.einsum("nk,nkp->np", 2.0 * (S[j] * c0[:, None] - c1), D[j])
+            grad_s = 2.0 * (S[j] * c0[:, None] - c1)  # (n, 2): d/ds_j of the targets' part
             if obj.base_moments is not None:
                 QB = obj.base_moments.quadratic(S[j])
                 g4 += (a @ self.dZ[:, j]) * (w @ QB)
                 g4 += sum(a[rows].sum() * ((w * QB) @ inc[:n]) for rows, jj, inc in dZ if jj == j)
                 if D[j] is not None:
-                    ZB = a @ Z[:, j, :]
-                    g4 += (w * ZB) @ np.einsum("nk,nkp->np", obj.base_moments.gradient(S[j]), D[j])
+                    grad_s = grad_s + (a @ Z[:, j, :])[:, None] * obj.base_moments.gradient(S[j])
+            if D[j] is not None:
+                g4 += _contract(w[:, None] * grad_s, D[j])
         out[3] = g4
         return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
-    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray) -> np.ndarray:
-        """dI_j/dTheta for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15):
-        P/(1+P) sum_k grad d_k . s' / d_k^+ while every d^+ > 0, else 0 (the max is flat)."""
-        s = self.system
-        centers = np.vstack((s.w, s.wB[None, :]))
-        radii = np.append(s.r[:, j], s.rB[j])
-        rel = S[None, :, :] - centers[:, None, :]  # (M+1, n, 2)
-        d = np.linalg.norm(rel, axis=-1)
-        dplus = d - radii[:, None]
+    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """The quadrature sum of dI_j/dTheta (shape (P,)) with the rule's ``weights`` at the nodes
+        where agent j is at S with ds/dTheta ``ds``, for I_j = log(1 + P_j), P_j = d_Bj^+
+        prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P) sum_k grad d_k . s' / d_k^+ while every
+        d^+ > 0, else 0 (the max is flat)."""
+        rel = S[None, :, :] - self._centers[:, None, :]  # (M+1, n, 2)
+        d = np.hypot(rel[..., 0], rel[..., 1])
+        dplus = d - self._radii[j][:, None]
         idle = np.all(dplus > 0.0, axis=0)  # (n,)
         safe = np.where(dplus > 0.0, dplus, 1.0)
         log_p = np.where(idle, np.log(safe).sum(axis=0), -np.inf)
-        weight = np.where(idle, 1.0 / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P)
-        unit = rel / np.where(d > 0.0, d, 1.0)[..., None]
-        return weight[:, None] * np.einsum("nk,nkp->np", (unit / safe[..., None]).sum(axis=0), ds)
+        weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
+        pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
+        return _contract(weight[:, None] * pull, ds)
 
     # ---------------------------------------------------------------- at events
     def on_event(self, event: Event, view: HarvestingView) -> None:
@@ -355,6 +351,11 @@ class IPAEstimator:
                     "phase_x": gj[na + nb : 2 * na + nb], "phase_y": gj[2 * na + nb :],
                 })
         return out
+
+
+def _contract(G: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """sum_n G[n] . D[n] for G (n, 2) and D (n, 2, P): one matrix-vector product."""
+    return G.ravel() @ D.reshape(-1, D.shape[-1])
 
 
 def simulate_with_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
