@@ -133,22 +133,20 @@ class CellTable:
 
     def locate(self, x: np.ndarray, cells: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The cell index of each x (flattened) and the Legendre basis at its reference
-        coordinate in [-1, 1]: what :meth:`at` needs. Tables on the same edges share it (a
-        table of lower order uses its first entries), so one located set of points serves
-        several of them. ``cells``: the cells, if known (a solve that keeps each x in one
-        cell; an x on an edge may then use either cell)."""
+        coordinate in [-1, 1]: what :meth:`at` needs. Tables on the same edges and order share
+        it, so one located set of points serves several of them. ``cells``: the cells, if known
+        (a solve that keeps each x in one cell; an x on an edge may then use either cell)."""
         x = np.asarray(x, float).ravel()
         k = cell_of(self.edges, x, self.half.size) if cells is None else np.asarray(cells).ravel()
         return k, legendre_basis((x - self.mid[k]) / self.half[k], self.order)
 
     def at(self, located: tuple[np.ndarray, np.ndarray], derivative: bool = False) -> np.ndarray:
         """F (or, with ``derivative``, f as interpolated in its cell) at points from
-        :meth:`locate` of a table on the same edges and at least this order, shape (n,) + tail
-        (a matrix product where einsum's per-call cost would dominate)."""
+        :meth:`locate`, shape (n,) + tail."""
         k, basis = located
         if derivative:
-            return _expand(basis[:, : self.order], self._interpolant, k)
-        return self.at_edges[k] + _expand(basis[:, : self.order + 1], self._integral, k)
+            return _expand(basis[:, :-1], self._interpolant, k)
+        return self.at_edges[k] + _expand(basis, self._integral, k)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
@@ -158,7 +156,8 @@ class CellTable:
 
 
 def _expand(basis: np.ndarray, coefficients: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """sum_m basis[n, m] coefficients[k[n], m, ...] for each point n: shape (n,) + tail."""
+    """sum_m basis[n, m] coefficients[k[n], m, ...] for each point n, shape (n,) + tail: by
+    matrix products where einsum's per-call cost would dominate."""
     if k.size == 1:
         return basis @ coefficients[k[0]]
     if coefficients.ndim == 3:

@@ -497,13 +497,12 @@ class CurveMotion(Motion):
 
     Time along the curve is arc length over speed. The arc length S(rho) and its gradient
     dS/dTheta are :class:`des.quadrature.CellTable` s over short cells (1/256 of a lap per
-    harmonic, 10 and 7 Gauss points each: exact to rounding), so rho(t) is Newton's method on a
+    harmonic, 10 Gauss points each: exact to rounding), so rho(t) is Newton's method on a
     polynomial, started from Hermite interpolation in the table, with no new curve evaluation.
     """
 
     CELLS_PER_DEGREE = 256
     ARC_ORDER = 10
-    ARC_GRADIENT_ORDER = 7  # dS/dTheta within 4e-16 of order 10's on these cells (bench_ipa's curves)
     RHO_MEMO = 8
 
     def __init__(self, shape: CurveShape, speed: float) -> None:
@@ -528,7 +527,7 @@ class CurveMotion(Motion):
             t = self.shape.tangent(rho)
             return np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True),
                              self.shape.tangent_gradient(rho))
-        return quadrature.CellTable(integrand, self._edges, self.ARC_GRADIENT_ORDER)
+        return quadrature.CellTable(integrand, self._edges, self.ARC_ORDER)
 
     @property
     def parameters(self) -> tuple[str, ...]:

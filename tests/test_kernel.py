@@ -410,21 +410,22 @@ class TestQuadrature:
         np.testing.assert_allclose(table.at(located, derivative=True), np.cos(x), rtol=0, atol=5e-15)
 
     def test_cell_tables_on_the_same_edges_share_located_points(self):
-        # a lower-order table reads the first entries of a higher-order table's basis; a known
-        # cell skips the search; one point (a matrix product) agrees with the batch (einsum)
+        # tables on the same edges and order read one located set; a known cell skips the
+        # search; one point (a matrix product) agrees with the batch (matmul or einsum)
         edges = np.linspace(0.0, 10.0, 201)
-        fine = quadrature.CellTable(np.cos, edges, 10)
-        coarse = quadrature.CellTable(lambda x: np.stack((np.cos(x), np.sin(x), x), axis=-1), edges, 7)
+        scalar = quadrature.CellTable(np.cos, edges, 10)
+        vector = quadrature.CellTable(lambda x: np.stack((np.cos(x), np.sin(x), x), axis=-1), edges, 10)
         x = np.random.default_rng(3).uniform(0.0, 10.0, 300)
-        located = fine.locate(x)
-        np.testing.assert_array_equal(coarse.at(located), coarse(x))
-        np.testing.assert_allclose(coarse.at(located)[:, :2], np.stack((np.sin(x), 1.0 - np.cos(x)), axis=-1),
+        located = scalar.locate(x)
+        np.testing.assert_array_equal(vector.at(located), vector(x))
+        np.testing.assert_allclose(vector.at(located)[:, :2], np.stack((np.sin(x), 1.0 - np.cos(x)), axis=-1),
                                    rtol=0, atol=5e-15)
-        np.testing.assert_array_equal(fine.locate(x, located[0])[1], located[1])
+        np.testing.assert_array_equal(scalar.locate(x, located[0])[1], located[1])
         for k in range(0, x.size, 37):
-            one = fine.locate(x[k:k + 1])
-            np.testing.assert_allclose(coarse.at(one), coarse.at(located)[k:k + 1], rtol=1e-15, atol=1e-16)
-            np.testing.assert_allclose(fine.at(one, derivative=True), np.cos(x[k:k + 1]), rtol=0, atol=5e-15)
+            one = scalar.locate(x[k:k + 1])
+            np.testing.assert_allclose(vector.at(one), vector.at(located)[k:k + 1], rtol=1e-15, atol=1e-16)
+            np.testing.assert_allclose(scalar.at(one), scalar.at(located)[k:k + 1], rtol=1e-15, atol=1e-16)
+            np.testing.assert_allclose(scalar.at(one, derivative=True), np.cos(x[k:k + 1]), rtol=0, atol=5e-15)
 
     @pytest.mark.parametrize("delta", [1e-1, 1e-4, 1e-8, 0.0])
     @pytest.mark.parametrize("graded", [True, False])
