@@ -12,7 +12,7 @@ where an integrand is not smooth on them (a close pass, a sharp turn, a kink).
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -129,7 +129,12 @@ class CellTable:
         whole = np.einsum("cl...,l->c...", values, w) * scale[:, 0]
         self.at_edges = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
         self._integral = np.einsum("ml,cl...->cm...", _integral_coefficients(order), values) * scale
-        self._interpolant = np.einsum("ml,cl...->cm...", _to_legendre(order), values)
+        self._values = values
+
+    @cached_property
+    def _interpolant(self) -> np.ndarray:
+        """f's Legendre coefficients per cell (built on first use: many tables only integrate)."""
+        return np.einsum("ml,cl...->cm...", _to_legendre(self.order), self._values)
 
     def locate(self, x: np.ndarray, cells: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The cell index of each x (flattened) and the Legendre basis at its reference

@@ -128,19 +128,19 @@ class Motion(ABC):
         of |s - w|^2), by Newton's method with g' ~ |s'|^2, kept inside the bracket where g
         changes sign (so a kink of the path, where g jumps, is found by bisection); an end if g
         keeps its sign."""
-        def g(t: float) -> tuple[float, float]:
-            at = np.array([t])
-            rel_w = self.position(at)[0] - w
-            return float(rel_w @ self.velocity(at)[0]), float(np.linalg.norm(rel_w))
+        def g(ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            rel_w = self.position(ts) - w
+            return np.einsum("nk,nk->n", rel_w, self.velocity(ts)), np.hypot(rel_w[:, 0], rel_w[:, 1])
 
-        if g(lo)[0] >= 0.0:
+        g_ends = g(np.array([lo, hi]))[0]  # both ends in one call (one phase solve)
+        if g_ends[0] >= 0.0:
             return lo
-        if g(hi)[0] <= 0.0:
+        if g_ends[1] <= 0.0:
             return hi
         a, b, t = lo, hi, 0.5 * (lo + hi)
         floor = 1e-14 * max(1.0, abs(hi))
         while b - a > floor:
-            gt, d = g(t)
+            gt, d = (float(v[0]) for v in g(np.array([t])))
             a, b = (t, b) if gt < 0.0 else (a, t)
             step = t - gt / self.speed**2
             t_next = step if a < step < b else 0.5 * (a + b)
