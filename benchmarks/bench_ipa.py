@@ -69,10 +69,14 @@ def main(argv=None) -> int:
         ipa.append(t2 - t1)
         fd.append(t3 - t2)
     p, g, f = (statistics.median(x) for x in (plain, ipa, fd))
-    print(f"Theta has {theta.size} entries; medians over {args.repeats} runs")
+    # ratios of the runs made back to back, then their median: steadier than a ratio of
+    # medians on a shared machine whose speed drifts between repeats
+    ratio = statistics.median(b / a for a, b in zip(plain, ipa))
+    fd_ratio = statistics.median(c / b for b, c in zip(ipa, fd))
+    print(f"Theta has {theta.size} entries; medians over {args.repeats} runs (ratios: of each repeat's runs)")
     print(f"plain simulation:            {p:.4f} s")
-    print(f"simulation + IPA gradient:   {g:.4f} s  ({g / p:.2f}x a plain simulation)")
-    print(f"central finite differences:  {f:.4f} s  ({f / g:.1f}x the IPA run)")
+    print(f"simulation + IPA gradient:   {g:.4f} s  ({ratio:.2f}x a plain simulation)")
+    print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the IPA run)")
     return 0
 
 
