@@ -163,7 +163,7 @@ class CellTable:
 def _expand(basis: np.ndarray, coefficients: np.ndarray, k: np.ndarray) -> np.ndarray:
     """sum_m basis[n, m] coefficients[k[n], m, ...] for each point n, shape (n,) + tail: by
     matrix products where einsum's per-call cost would dominate."""
-    if k.size == 1:
+    if coefficients.ndim <= 3 and k.size == 1:  # (1, m) @ (m,) or (m, P)
         return basis @ coefficients[k[0]]
     if coefficients.ndim == 3:
         return np.matmul(basis[:, None, :], coefficients[k])[:, 0]

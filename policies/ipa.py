@@ -108,6 +108,7 @@ class IPAEstimator:
         v = self._speeds[idle][:, None]
         offsets = np.array([seg.nodes[0] - seg.start, seg.end - seg.nodes[-1]])
         widths = np.maximum(d_k / v - offsets, np.exp(-np.minimum(log_q, 700.0)) / v)
+        # the narrowest feature over the idle agents sets each end's levels (fewer for wider)
         return tuple(max(quadrature.GRADING_LEVELS,
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
