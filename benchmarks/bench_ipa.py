@@ -1,7 +1,7 @@
 """Cost of one IPA gradient against one plain simulation and against central finite
 differences, measured side by side in one run, on a mission whose agents fly curves.
 
-    python benchmarks/bench_ipa.py [--repeats 5] [--case-iii ellipse|fourier]
+    python benchmarks/bench_ipa.py [--repeats 5] [--case-iii ellipse|fourier] [--clock wall|cpu] [--no-fd]
 
 The mission is examples/case-ii.toml with each agent's waypoint tour replaced by an ellipse
 through the base (Fourier with 2 harmonics for agent 1), so that Theta has 5 + 8 entries;
@@ -43,7 +43,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--case-iii", choices=("ellipse", "fourier"))
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="cpu: this process's CPU time (less sensitive to other load on a shared machine)")
+    parser.add_argument("--no-fd", action="store_true", help="skip the finite differences (many repeats)")
     args = parser.parse_args(argv)
+    clock = time.perf_counter if args.clock == "wall" else time.process_time
     if args.case_iii:
         from analysis.experiments_optimized import HARMONICS, load_example
         from policies.optimize import starting_mission
@@ -52,33 +56,36 @@ def main(argv=None) -> int:
     else:
         mission = curve_mission()
     theta = theta_of(mission)
+    simulate_with_gradient(mission)  # warm caches and imports
     plain, ipa, fd = [], [], []
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         simulate(mission, plot_samples=0)
-        t1 = time.perf_counter()
+        t1 = clock()
         simulate_with_gradient(mission)
-        t2 = time.perf_counter()
-        for k in range(theta.size):
-            for sign in (1.0, -1.0):
-                th = theta.copy()
-                th[k] += sign * 1e-6
-                simulate(with_theta(mission, th), plot_samples=0)
-        t3 = time.perf_counter()
+        t2 = clock()
+        if not args.no_fd:
+            for k in range(theta.size):
+                for sign in (1.0, -1.0):
+                    th = theta.copy()
+                    th[k] += sign * 1e-6
+                    simulate(with_theta(mission, th), plot_samples=0)
+        t3 = clock()
         plain.append(t1 - t0)
         ipa.append(t2 - t1)
         fd.append(t3 - t2)
-    p, g, f = (statistics.median(x) for x in (plain, ipa, fd))
+    p, g = statistics.median(plain), statistics.median(ipa)
     # ratios of the runs made back to back, then their median: steadier than a ratio of
     # medians on a shared machine whose speed drifts between repeats
     ratio = statistics.median(b / a for a, b in zip(plain, ipa))
-    fd_ratio = statistics.median(c / b for b, c in zip(ipa, fd))
-    print(f"Theta has {theta.size} entries; medians over {args.repeats} runs (ratios: of each repeat's runs)")
+    print(f"Theta has {theta.size} entries; medians over {args.repeats} runs ({args.clock} clock; "
+          "ratios: of each repeat's runs)")
     print(f"plain simulation:            {p:.4f} s")
     print(f"simulation + IPA gradient:   {g:.4f} s  ({ratio:.2f}x a plain simulation)")
-    print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the IPA run)")
+    if not args.no_fd:
+        f, fd_ratio = statistics.median(fd), statistics.median(c / b for b, c in zip(ipa, fd))
+        print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the IPA run)")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
