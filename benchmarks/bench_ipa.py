@@ -87,5 +87,6 @@ def main(argv=None) -> int:
         print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the IPA run)")
     return 0
 
+
 if __name__ == "__main__":
     sys.exit(main())
