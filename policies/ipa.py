@@ -101,10 +101,10 @@ class IPAEstimator:
         Q grad d_k . s' / (1 + Q d_k^+): a feature of width max(d_k^+, 1 / Q) / v in time (1 / Q
         where the mode starts or ends on a range's boundary), which the panels must reach. The
         end nodes stand for the ends: d^+ changes by at most v times their offset."""
-        ends = seg.S[idle][:, [0, -1]]  # (J, 2, 2): each idle agent at the first and last node
-        dplus = np.linalg.norm(ends[:, :, None, :] - self._centers, axis=-1) - self._radii[idle][:, None, :]
-        d_k = dplus.min(axis=-1)  # (J, 2)
-        log_q = np.log(np.maximum(dplus, 1e-300)).sum(axis=-1) - np.log(np.maximum(d_k, 1e-300))
+        _, d = self._to_disks(seg.S[idle][:, [0, -1]])  # (M + 1, J, 2): the idle agents at the end nodes
+        dplus = d - self._radii[idle].T[:, :, None]
+        d_k = dplus.min(axis=0)  # (J, 2)
+        log_q = np.log(np.maximum(dplus, 1e-300)).sum(axis=0) - np.log(np.maximum(d_k, 1e-300))
         v = self._speeds[idle][:, None]
         offsets = np.array([seg.nodes[0] - seg.start, seg.end - seg.nodes[-1]])
         widths = np.maximum(d_k / v - offsets, np.exp(-np.minimum(log_q, 700.0)) / v)
@@ -112,6 +112,12 @@ class IPAEstimator:
         return tuple(max(quadrature.GRADING_LEVELS,
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
+
+    def _to_disks(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """points - w for each disk w of the idling product (4.15), targets then the base (a
+        new leading axis), and its length."""
+        rel = points[None] - self._centers.reshape((-1,) + (1,) * (points.ndim - 1) + (2,))
+        return rel, np.hypot(rel[..., 0], rel[..., 1])
 
     def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
@@ -253,8 +259,7 @@ class IPAEstimator:
         where agent j is at S with ds/dTheta ``ds``, for I_j = log(1 + P_j), P_j = d_Bj^+
         prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P) sum_k grad d_k . s' / d_k^+ while every
         d^+ > 0, else 0 (the max is flat)."""
-        rel = S[None, :, :] - self._centers[:, None, :]  # (M+1, n, 2)
-        d = np.hypot(rel[..., 0], rel[..., 1])
+        rel, d = self._to_disks(S)  # (M + 1, n, 2), (M + 1, n)
         dplus = d - self._radii[j][:, None]
         idle = np.all(dplus > 0.0, axis=0)  # (n,)
         safe = np.where(dplus > 0.0, dplus, 1.0)
@@ -288,12 +293,9 @@ class IPAEstimator:
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.exogenous or self.P == 0:
             return np.zeros(self.P)
-        at = np.array([t])  # one array for position, velocity and ds: the phase is solved once
         if event.kind in ("delta0", "delta+", "base0", "base+"):
-            w = s.w[i] if event.kind.startswith("delta") else s.wB
-            rel = s.motions[j].position(at)[0] - w
-            unit = rel / np.linalg.norm(rel)
-            return -(unit @ self.ds(j, at)[0]) / float(unit @ s.motions[j].velocity(at)[0])
+            d_theta, d_t = self._distance_rates(j, s.w[i] if event.kind.startswith("delta") else s.wB, t)
+            return -d_theta / d_t
         if event.kind == "xi0":  # guard X_i (4.40): X_i' = sigma_i - what leaves it
             rate = s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
             return -self.dX[i] / rate
@@ -308,12 +310,17 @@ class IPAEstimator:
                 return np.zeros(self.P)
             # guard mu p - sigma: d/dTheta = -(mu/r) grad d . s', d/dt = -(mu/r) grad d . v - sigma'
             k = s.mu[i, c] / s.r[i, c]
-            rel = s.motions[c].position(at)[0] - s.w[i]
-            unit = rel / np.linalg.norm(rel)
-            dg = -k * (unit @ self.ds(c, at)[0])
-            rate = -k * float(unit @ s.motions[c].velocity(at)[0]) - s.arrivals[i].slope(t)
+            d_theta, d_t = self._distance_rates(c, s.w[i], t)
+            dg, rate = -k * d_theta, -k * d_t - s.arrivals[i].slope(t)
             return -dg / rate
         raise ValueError(f"unknown event kind {event.kind!r}")
+
+    def _distance_rates(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+        """d|s_j - w|/dTheta (P,) and d|s_j - w|/dt at time t: what the guards of (3.18) need."""
+        motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
+        rel = motion.position(at)[0] - w
+        unit = rel / np.linalg.norm(rel)
+        return unit @ self.ds(j, at)[0], float(unit @ motion.velocity(at)[0])
 
     # ---------------------------------------------------------------- result
     def gradient(self) -> np.ndarray:
