@@ -58,13 +58,16 @@ def write_json(data: Mapping[str, Any], path: Path) -> None:
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 4) -> str:
-    """``frame`` as a GitHub Markdown table; floats to ``digits`` significant digits, missing
+    """``frame`` as a GitHub Markdown table; floats to ``digits`` significant digits, or to the
+    unit when they have more integer digits than that (a tour of 37705, not 3.77e+04), missing
     values blank. (Used for reading; the CSV next to it holds the exact values.)"""
 
     def text(value: Any) -> str:
         if _missing(value):
             return ""
         if isinstance(value, float):
+            if np.isfinite(value) and abs(value) >= 10.0**digits - 0.5:  # .4g would give 1e+04
+                return f"{value:.0f}"
             return f"{value:.{digits}g}"
         return str(value).replace("|", "\\|")
 

@@ -300,6 +300,17 @@ def test_reproduce_one_case(tmp_path, monkeypatch, capsys):
     assert "not expected to match" in (out / "case-i.md").read_text()
 
 
+def test_markdown_table_keeps_large_numbers_whole():
+    import pandas as pd
+
+    from analysis.report import markdown_table
+
+    frame = pd.DataFrame({"tour": [37705.0, 146982.4, 9999.7, 426.0], "error": [8.134956, 0.0001933, -2.9e-08, None]})
+    rows = [line.split(" | ") for line in markdown_table(frame).splitlines()[2:]]
+    assert [row[0].lstrip("| ") for row in rows] == ["37705", "146982", "10000", "426"]
+    assert [row[1].rstrip(" |") for row in rows] == ["8.135", "0.0001933", "-2.9e-08", ""]
+
+
 # --- the installed console script ---------------------------------------------------------------
 
 
