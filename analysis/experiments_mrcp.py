@@ -32,6 +32,8 @@ THESIS_TABLE_2_1 = {  # optimal, two-step, three-step, limited range, minimum er
 }
 SENSING_FRACTION = 0.2
 """Section 2.7: the limited-range agent senses 20% of the mission space's larger side."""
+SUM_TAU_RUNS = ("crh_2step", "crh_3step", "crh_2opt_2step", "crh_2opt_3step")
+"""The full-information runs whose sums of collection times table-2.1 reports."""
 
 
 def tsplib_dir() -> Path:
@@ -72,7 +74,7 @@ def euclidean(instance: Any) -> np.ndarray:
 def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[tuple[Any, str]]]:
     """Table 2.1's row(s) for one instance: att48 gives an EUC_2D row (the thesis's metric)
     and an ATT row (TSPLIB's), measured on the same tours."""
-    from models.tsplib import distance_matrix, is_closed_tour, read_tour, read_tsp, tour_length
+    from models.tsplib import collection_times, distance_matrix, is_closed_tour, read_tour, read_tsp, tour_length
     from policies.tsp_reference import nearest_neighbour, two_opt
 
     started = time.perf_counter()
@@ -91,12 +93,21 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
         if not is_closed_tour(tours[key], n):
             raise RuntimeError(f"{name}: {key} tour is not a closed tour through every city")
     wall = time.perf_counter() - started
-    exact = {key: tour_length(euclidean(instance), tours[key]) for key in ("crh_2step", "crh_3step")}
+    E = euclidean(instance)
+    exact = {key: tour_length(E, tours[key]) for key in ("crh_2step", "crh_3step")}
+    # the objective the CRH maximizes: the reward (2.4) is n - 1 - sum tau_i / D here
+    sum_tau = {key: float(runs[key].events.loc[runs[key].events["kind"] == "collected", "time"].sum())
+               for key in SUM_TAU_RUNS}
+    opt_file = folder / f"{name}.opt.tour"
+    sum_tau_optimal = np.nan
+    if opt_file.is_file():  # the optimal tour flown from city 1, in its better direction
+        opt = read_tour(opt_file)
+        opt = np.roll(opt, -int(np.flatnonzero(opt == 0)[0]))
+        sum_tau_optimal = min(float(collection_times(E, o).sum()) for o in (opt, np.r_[opt[:1], opt[:0:-1]]))
     metrics = ["EUC_2D", "ATT"] if instance.edge_weight_type == "ATT" else ["EUC_2D"]
     rows = []
     for metric in metrics:
         D = distance_matrix(instance, metric)
-        opt_file = folder / f"{name}.opt.tour"
         optimal = tour_length(D, read_tour(opt_file)) if opt_file.is_file() else TSPLIB_OPTIMA[name]
         lengths = {key: tour_length(D, tour) for key, tour in tours.items()}
         limited = min(lengths["limited_2step"], lengths["limited_3step"])
@@ -121,6 +132,7 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
             "replans_2opt_3step": runs["crh_2opt_3step"].summary["replans"],
             "mission_time_2opt_2step": runs["crh_2opt_2step"].summary["mission_time"],
             "cycles_broken": sum(run.summary["cycles_broken"] for run in runs.values()),
+            "sum_tau_optimal": sum_tau_optimal, **{f"sum_tau_{key}": sum_tau[key] for key in SUM_TAU_RUNS},
             "wall_time_s": wall,
             "thesis_optimal": thesis[0], "thesis_crh_2step": thesis[1],
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
@@ -157,6 +169,13 @@ def table_2_1(out_dir: Path, quick: bool) -> ExperimentOutput:
     same = [f"{r.instance} {k}-step" for r in euc.itertuples() for k in (2, 3)
             if abs(getattr(r, f"crh_{k}step_exact") - getattr(r, f"thesis_crh_{k}step")) < 1.0]
     chatter = euc.loc[euc["replans_2opt_2step"] > 10 * euc["replans_3step"], "instance"].tolist()
+    with_opt = euc[euc["sum_tau_optimal"].notna()]
+    crh_tau = with_opt[[f"sum_tau_{key}" for key in SUM_TAU_RUNS]].min(axis=1)
+    below = 100.0 * (crh_tau / with_opt["sum_tau_optimal"] - 1.0)
+    tau_plain = euc[["sum_tau_crh_2step", "sum_tau_crh_3step"]].min(axis=1)
+    tau_refined = euc[["sum_tau_crh_2opt_2step", "sum_tau_crh_2opt_3step"]].min(axis=1)
+    shorter = euc["crh_2opt"] < euc[["crh_2step", "crh_3step"]].min(axis=1)
+    traded = int((shorter & (tau_refined > tau_plain)).sum())
     body = f"""\
 One agent at speed 1 starts and ends at city 1 (the base); every other city is a target of
 reward 1 with a linear discount (alpha = 1) whose deadline, n times the bounding-box diagonal,
@@ -195,7 +214,22 @@ of {len(euc)}; best of the original and refined columns: {combined.mean():.2f}%)
 instances where it beats the original minimum error: {int((refined < ours - 1e-9).sum())} of
 {len(euc)}. The refinement does not bring every instance to the thesis's figure: the CRH
 maximizes the reward, sum of (1 - t_i / D), i.e. it minimizes the sum of collection times (a
-latency objective), and a shorter estimated tour is not always a better latency estimate. With the refined reward-to-go, event-driven
+latency objective), and a shorter estimated tour is not always a better latency estimate.
+
+**The CRH's own objective.** With unit rewards, a linear discount and every tau_i < D, the
+reward (2.4) is n - 1 - (sum of tau_i) / D, so the CRH minimizes the sum of the collection times,
+not the tour length. `sum_tau_*` are those sums for the full-information runs and, in
+`sum_tau_optimal`, for the optimal tour flown from city 1 in its better direction (unrounded
+Euclidean, speed 1; blank where TSPLIB gives no optimal tour). The smallest sum of the four CRH
+runs is below the optimal tour's on **{int((below < 0).sum())} of {len(with_opt)}** instances (by
+{-below.mean():.1f}% on average, from {-below.max():.1f}% to {-below.min():.1f}%): on its own
+objective the CRH beats the shortest tour. The length goals thus ask for something other than
+what the controller optimizes: a reward-to-go that estimates the reward better makes a better
+minimizer of collection times, not necessarily a shorter tour, and the 2-opt refinement, which
+estimates with shorter tours, shortened the best full-information tour while raising the
+smallest sum of collection times on {traded} of {len(euc)} instances.
+
+With the refined reward-to-go, event-driven
 re-solving can close a loop (the agent bounces between two equidistant targets at the
 multiple-immediate-target events and comes back to where it was): the controller then holds
 its headings for H_k (docs/mrcp.md, "Cycles"). `cycles_broken` counts those decisions over

@@ -108,6 +108,13 @@ def tour_length(D: np.ndarray, tour: np.ndarray) -> float:
     return float(D[tour, np.roll(tour, -1)].sum())
 
 
+def collection_times(E: np.ndarray, tour: np.ndarray) -> np.ndarray:
+    """The times at which an agent of speed 1 leaving ``tour[0]`` reaches each later node of
+    ``tour`` along straight legs, under the distances E: the tau_i of (2.4) for that visit order."""
+    tour = np.asarray(tour)
+    return np.cumsum(E[tour[:-1], tour[1:]])
+
+
 def is_closed_tour(tour: np.ndarray, n: int) -> bool:
     """True when ``tour`` visits each of the nodes 0..n-1 exactly once."""
     tour = np.asarray(tour)

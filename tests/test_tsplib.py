@@ -6,10 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, crh_tour, tsplib_dir
+from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, crh_tour, euclidean, tsplib_dir
 from models.tsplib import (
     TspInstance,
+    collection_times,
     distance_matrix,
     is_closed_tour,
     read_tour,
@@ -95,3 +98,28 @@ def test_a_closed_loop_of_decisions_is_broken():
     assert run.summary["cycles_broken"] >= 1
     assert run.summary["replans"] < 3 * instance.dimension
     assert run.summary["mission_time"] < 1.5 * 1211  # TSPLIB's optimum of rat99 (no .opt.tour given)
+
+
+def test_collection_times_follow_the_straight_legs():
+    E = np.array([[0.0, 3.0, 5.0], [3.0, 0.0, 4.0], [5.0, 4.0, 0.0]])
+    assert collection_times(E, np.array([0, 1, 2])).tolist() == [3.0, 7.0]
+    assert collection_times(E, np.array([0, 2, 1])).tolist() == [5.0, 9.0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(3, 9), lookahead=st.integers(1, 3))
+def test_tsp_reward_is_set_by_the_sum_of_collection_times(seed, n, lookahead):
+    # table-2.1's reading of the CRH objective: with unit rewards, alpha = 1 and every tau_i < D,
+    # the reward (2.4) is n - 1 - sum(tau_i) / D; and no visit is earlier than along straight legs
+    # (each capture is up to MIN_RADIUS of the space before the point: the legs start there)
+    from models.mrcp import MIN_RADIUS
+    from models.tsplib import tsp_mission
+
+    instance = TspInstance("r", np.random.default_rng(seed).uniform(0, 100, (n, 2)), "EUC_2D")
+    tour, run = crh_tour(instance, lookahead)
+    tau = run.events.loc[run.events["kind"] == "collected", "time"].to_numpy()
+    deadline = tsp_mission(instance).targets[0].deadline
+    assert tau.size == n - 1 and tau.max() < deadline
+    assert run.summary["total_reward"] == pytest.approx(n - 1 - tau.sum() / deadline, rel=1e-12)
+    slack = 2 * np.arange(1, n) * MIN_RADIUS * float(np.ptp(instance.coords, axis=0).max())
+    assert np.all(tau >= collection_times(euclidean(instance), tour) - slack)
