@@ -76,7 +76,9 @@ class Segment:
     comes in several), as integrated by :meth:`HarvestingSystem.advance`:
     Gauss-Legendre ``nodes`` and ``weights`` on [start, end] (the rule of
     ``quadrature.nodes(start, end, QUAD_PANEL)``), the agents' positions at the nodes, the state
-    at the nodes and at ``end`` (last column), and the mode that held throughout."""
+    at the nodes and at ``end`` (last column), the mode that held throughout, and the idling
+    product's distances at the nodes (:meth:`models.objective.Objective.disk_distances`; None
+    without a base)."""
 
     start: float
     end: float
@@ -87,6 +89,7 @@ class Segment:
     Z: np.ndarray  # (M, N, n + 1)
     Y: np.ndarray  # (M, n + 1)
     mode: Mode
+    disks: tuple[np.ndarray, np.ndarray] | None
 
 
 def rank(event: Event) -> int:
@@ -316,10 +319,11 @@ class HarvestingSystem:
         ts = np.append(nodes, t)
         X, Z, Y = self.values(ts)
         S = self.positions(nodes)
-        f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], S)
+        disks = self.objective.disk_distances(S) if self.delivers else None
+        f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], S, disks)
         self.integrals += f @ weights
         if self.segment_listeners:
-            segment = Segment(self.time, t, nodes, weights, S, X, Z, Y, self.mode())
+            segment = Segment(self.time, t, nodes, weights, S, X, Z, Y, self.mode(), disks)
             for callback in self.segment_listeners:
                 callback(segment)
         self.X, self.Z, self.Y = X[:, -1], Z[:, :, -1], Y[:, -1]

@@ -71,13 +71,18 @@ class Objective:
         r_i = self.r.min(axis=1)  # r_i = min_j r_ij in (4.17)
         r_B = None if base is None else float(self.rB.min())
         self.moments, self.base_moments, self.hull = mission_moments(self.w, r_i, self.wB, r_B)
+        if base is not None:  # the disks of the idling product (4.15): the targets, then the base
+            self.disk_centers = np.vstack((self.w, self.wB[None, :]))  # (M + 1, 2)
+            self.disk_radii = np.vstack((self.r, self.rB[None, :]))  # (M + 1, N)
         # stacked moments: sum_i alpha_i X_i (|s|^2 m0_i - 2 s.m1_i + m2_i) in one einsum
         self._m0 = np.array([m.m0 for m in self.moments])
         self._m1 = np.array([m.m1 for m in self.moments])
         self._m2 = np.array([m.m2 for m in self.moments])
 
-    def integrand(self, X: np.ndarray, Z: np.ndarray, Y: np.ndarray, S: np.ndarray) -> np.ndarray:
-        """(J1, J2, J3, J4)(t) at n instants: X (M, n), Z (M, N, n), Y (M, n), S (N, n, 2).
+    def integrand(self, X: np.ndarray, Z: np.ndarray, Y: np.ndarray, S: np.ndarray,
+                  disks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """(J1, J2, J3, J4)(t) at n instants: X (M, n), Z (M, N, n), Y (M, n), S (N, n, 2), and
+        the idling product's distances at S if known (:meth:`disk_distances`).
 
         J1 (4.11), J2 (4.12), J3 (4.16) with I_j of (4.15) in log-sum form so it cannot
         overflow, J4 (4.20) from the hull moments (a quadratic in s_j per target).
@@ -87,7 +92,7 @@ class Objective:
         a = self.alpha
         j1 = a @ X / nz.M_X
         j2 = a @ Y / nz.M_X if self.spec.delivers else np.zeros(X.shape[1])
-        j3 = self.idling(S) if self.spec.delivers else np.zeros(X.shape[1])
+        j3 = self.idling(S, disks) if self.spec.delivers else np.zeros(X.shape[1])
         aX = a[:, None] * X  # (M, n)
         s2 = np.einsum("jnk,jnk->jn", S, S)
         j4 = np.einsum("in,i,jn->n", aX, self._m0, s2) - 2.0 * np.einsum("in,ik,jnk->n", aX, self._m1, S)
@@ -96,14 +101,21 @@ class Objective:
             j4 = j4 + np.einsum("i,ijn,jn->n", a, Z, self.base_moments.quadratic(S))
         return np.stack((j1, j2, j3, j4 / nz.M_R))
 
-    def idling(self, S: np.ndarray) -> np.ndarray:
-        """J3(t) (4.15)-(4.16) at n instants from the positions S (N, n, 2), in log-sum form
-        log(1 + prod d^+) = logaddexp(0, sum log d^+) so that it cannot overflow."""
-        d = np.hypot(S[None, :, :, 0] - self.w[:, None, None, 0], S[None, :, :, 1] - self.w[:, None, None, 1])
+    def disk_distances(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The distances of the idling product (4.15) at n instants from the positions S
+        (N, n, 2): d (M + 1, N, n) from each target, then from the base, and sum log d^+ over
+        them (N, n; -inf where the agent is within some range). Missions with a base only."""
+        c = self.disk_centers
+        d = np.hypot(S[None, :, :, 0] - c[:, None, None, 0], S[None, :, :, 1] - c[:, None, None, 1])
         with np.errstate(divide="ignore"):
-            log_prod = np.log(np.maximum(d - self.r[:, :, None], 0.0)).sum(axis=0)  # (N, n)
-            dB = np.hypot(S[..., 0] - self.wB[0], S[..., 1] - self.wB[1])
-            log_prod = log_prod + np.log(np.maximum(dB - self.rB[:, None], 0.0))
+            log_prod = np.log(np.maximum(d - self.disk_radii[:, :, None], 0.0)).sum(axis=0)
+        return d, log_prod
+
+    def idling(self, S: np.ndarray, disks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """J3(t) (4.15)-(4.16) at n instants from the positions S (N, n, 2) (or their
+        :meth:`disk_distances`), in log-sum form log(1 + prod d^+) = logaddexp(0, sum log d^+)
+        so that it cannot overflow."""
+        _, log_prod = self.disk_distances(S) if disks is None else disks
         return np.logaddexp(0.0, log_prod).sum(axis=0) / self.norm.M_I
 
     def score(self, integrals: np.ndarray, Z_final: np.ndarray) -> dict[str, float]:

@@ -60,9 +60,7 @@ class IPAEstimator:
         self.integrals = np.zeros((4, size))  # int dJ1..dJ4 dt
         self.mode: Mode = system.mode()
         self._last: tuple[float, np.ndarray] = (-1.0, np.zeros(size))  # (time, tau') of the last event
-        if system.delivers:  # the disks of the idling product (4.15): targets, then the base
-            self._centers = np.vstack((system.w, system.wB[None, :]))
-            self._radii = np.vstack((system.r, system.rB[None, :])).T  # (N, M + 1)
+        if system.delivers:
             self._speeds = np.array([motion.speed for motion in system.motions])
         system.view.on_segment(self._segment)
 
@@ -86,14 +84,12 @@ class IPAEstimator:
 
     def _idle(self, seg: Segment) -> list[int]:
         """The agents with parameters that are out of every range for the whole mode (dI_j is 0
-        while in some range; the mode fixes who is in range, so the middle node tells)."""
-        s = self.system
-        if not s.delivers:
+        while in some range; the mode fixes who is in range, so the middle node tells: there
+        the idling product's sum log d^+ is finite)."""
+        if seg.disks is None:
             return []
-        mid = seg.S[:, seg.nodes.size // 2]  # (N, 2)
-        out_of_targets = np.all(np.linalg.norm(s.w[:, None, :] - mid[None], axis=-1) > s.r, axis=0)
-        out_of_base = np.linalg.norm(mid - s.wB, axis=-1) > s.rB
-        return [j for j in np.flatnonzero(out_of_targets & out_of_base).tolist() if self.slices[j] is not None]
+        out_of_ranges = np.isfinite(seg.disks[1][:, seg.nodes.size // 2])
+        return [j for j in np.flatnonzero(out_of_ranges).tolist() if self.slices[j] is not None]
 
     def _idling_levels(self, seg: Segment, idle: list[int]) -> tuple[int, int]:
         """Grading levels towards each end of the mode for dJ3. With d_k^+ the smallest of
@@ -101,8 +97,8 @@ class IPAEstimator:
         Q grad d_k . s' / (1 + Q d_k^+): a feature of width max(d_k^+, 1 / Q) / v in time (1 / Q
         where the mode starts or ends on a range's boundary), which the panels must reach. The
         end nodes stand for the ends: d^+ changes by at most v times their offset."""
-        _, d = self._to_disks(seg.S[idle][:, [0, -1]])  # (M + 1, J, 2): the idle agents at the end nodes
-        dplus = d - self._radii[idle].T[:, :, None]
+        radii = self.system.objective.disk_radii[:, idle]
+        dplus = seg.disks[0][:, idle][:, :, [0, -1]] - radii[:, :, None]  # (M + 1, J, 2): at the end nodes
         d_k = dplus.min(axis=0)  # (J, 2)
         log_q = np.log(np.maximum(dplus, 1e-300)).sum(axis=0) - np.log(np.maximum(d_k, 1e-300))
         v = self._speeds[idle][:, None]
@@ -112,12 +108,6 @@ class IPAEstimator:
         return tuple(max(quadrature.GRADING_LEVELS,
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
-
-    def _to_disks(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """points - w for each disk w of the idling product (4.15), targets then the base (a
-        new leading axis), and its length."""
-        rel = points[None] - self._centers.reshape((-1,) + (1,) * (points.ndim - 1) + (2,))
-        return rel, np.hypot(rel[..., 0], rel[..., 1])
 
     def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
@@ -207,9 +197,11 @@ class IPAEstimator:
                     dZ.append((rows, int(j), delivered))
                     dY.append((rows, -delivered))
             self.integrals += self._integrals(seg, S, D, dX, dZ, dY)
-            for j in range(s.N):
-                if D3[j] is not None:
-                    self.integrals[2] += self._idling_gradient(j, S3[j], D3[j], w3) / s.objective.norm.M_I
+            for j in idle:
+                # the idling product's distances at the dJ3 nodes: the segment's, unless graded deeper
+                d, log_p = seg.disks if t3 is seg.nodes else s.objective.disk_distances(S3[j][None])
+                k = j if t3 is seg.nodes else 0
+                self.integrals[2] += self._idling_gradient(j, S3[j], D3[j], w3, d[:, k], log_p[k]) / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
         for i, inc in dX.items():
             self.dX[i] += inc[-1]
@@ -254,16 +246,18 @@ class IPAEstimator:
         out[3] = g4
         return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
-    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray, weights: np.ndarray, d: np.ndarray,
+                         log_p: np.ndarray) -> np.ndarray:
         """The quadrature sum of dI_j/dTheta (shape (P,)) with the rule's ``weights`` at the nodes
-        where agent j is at S with ds/dTheta ``ds``, for I_j = log(1 + P_j), P_j = d_Bj^+
-        prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P) sum_k grad d_k . s' / d_k^+ while every
-        d^+ > 0, else 0 (the max is flat)."""
-        rel, d = self._to_disks(S)  # (M + 1, n, 2), (M + 1, n)
-        dplus = d - self._radii[j][:, None]
-        idle = np.all(dplus > 0.0, axis=0)  # (n,)
+        where agent j is at S with ds/dTheta ``ds``, its distances d (M + 1, n) to the disks and
+        log P_j (n,) (:meth:`models.objective.Objective.disk_distances`), for I_j = log(1 + P_j),
+        P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P) sum_k grad d_k . s' / d_k^+
+        while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
+        obj = self.system.objective
+        rel = S[None] - obj.disk_centers[:, None, :]  # (M + 1, n, 2)
+        dplus = d - obj.disk_radii[:, j, None]
+        idle = np.isfinite(log_p)  # (n,)
         safe = np.where(dplus > 0.0, dplus, 1.0)
-        log_p = np.where(idle, np.log(safe).sum(axis=0), -np.inf)
         weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
         pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
         return _contract(weight[:, None] * pull, ds)
