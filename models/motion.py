@@ -15,6 +15,8 @@ Every motion answers the questions the event-driven engine asks, exactly:
 
 from __future__ import annotations
 
+import bisect
+import math
 from abc import ABC, abstractmethod
 from fractions import Fraction
 from functools import cached_property
@@ -515,6 +517,7 @@ class CurveMotion(Motion):
                                          self.ARC_ORDER)
         self._S = self._arc.at_edges
         self._edge_speed = np.linalg.norm(shape.tangent(self._edges), axis=-1)
+        self._floats = (self._S.tolist(), self._edges.tolist(), self._edge_speed.tolist())  # for _phase_one
         self.length = float(self._S[-1])
         if not self.length > 0.0:
             raise ValueError("motion: the curve has zero length")
@@ -577,6 +580,8 @@ class CurveMotion(Motion):
         key = t.tobytes() + bytes(str(t.shape), "ascii")
         if key in self._rho_memo:
             return self._rho_memo[key]
+        if t.size == 1 and float(t.flat[0]) >= 0.0:
+            return self._memoize(key, *self._phase_one(float(t.flat[0]), t.shape))
         s = np.mod(self.speed * t, self.length)
         k = quadrature.cell_of(self._S, s, self._edges.size - 1)
         e0, e1 = self._edges[k], self._edges[k + 1]
@@ -596,6 +601,39 @@ class CurveMotion(Motion):
             rho = np.minimum(np.maximum(rho - err / speed, e0), e1)
         else:
             located = self._arc.locate(rho, k)
+        return self._memoize(key, rho, located)
+
+    def _phase_one(self, t: float, shape: tuple[int, ...]) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """:meth:`_phase` at one time t >= 0 (an event's), on floats: the same operations in
+        the same order, so the same rho to the last bit, in a few numpy calls instead of tens
+        (math.fmod is np.mod for t >= 0; bisect is the cell search)."""
+        S, edges, speed = self._floats
+        arc, cells = self._arc, len(edges) - 1
+        s = math.fmod(self.speed * t, self.length)
+        k = min(max(bisect.bisect_right(S, s) - 1, 0), cells - 1)
+        e0, e1 = edges[k], edges[k + 1]
+        dS = S[k + 1] - S[k]
+        u = (s - S[k]) / dS
+        rho = (e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u)
+               + dS * u * (1.0 - u) * ((1.0 - u) / speed[k] - u / speed[k + 1]))
+        rho = min(max(rho, e0), e1)
+        tol = 4.0 * EPS * self.length
+        cell = np.array([k])
+        mid, half, F0, integral = float(arc.mid[k]), float(arc.half[k]), S[k], arc._integral[k]
+        for _ in range(6):
+            basis = quadrature.legendre_basis(np.array([(rho - mid) / half]), arc.order)
+            err = (F0 + float((basis @ integral)[0])) - s
+            if abs(err) <= tol:
+                break
+            rate = float((basis[:, :-1] @ arc._interpolant[k])[0])
+            rho = min(max(rho - err / rate, e0), e1)
+        else:
+            basis = quadrature.legendre_basis(np.array([(rho - mid) / half]), arc.order)
+        return np.full(shape, rho), (cell, basis)
+
+    def _memoize(self, key: bytes, rho: np.ndarray, located: tuple[np.ndarray, np.ndarray]
+                 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Keep the last RHO_MEMO phases (rho read-only: callers share it)."""
         rho.setflags(write=False)
         if len(self._rho_memo) >= self.RHO_MEMO:
             del self._rho_memo[next(iter(self._rho_memo))]  # the oldest
