@@ -196,7 +196,7 @@ class IPAEstimator:
                     delivered = (s.beta[j] / s.rB[j]) * moved(j, s.wB)
                     dZ.append((rows, int(j), delivered))
                     dY.append((rows, -delivered))
-            self.integrals += self._integrals(seg, S, D, dX, dZ, dY)
+            self.integrals += self._integrals(seg, D, dX, dZ, dY)
             for j in idle:
                 # the idling product's distances at the dJ3 nodes: the segment's, unless graded deeper
                 d, log_p = seg.disks if t3 is seg.nodes else s.objective.disk_distances(S3[j][None])
@@ -211,10 +211,10 @@ class IPAEstimator:
             self.dY[rows] += inc[-1]
         self.mode = mode
 
-    def _integrals(self, seg: Segment, S, D, dX, dZ, dY) -> np.ndarray:
+    def _integrals(self, seg: Segment, D, dX, dZ, dY) -> np.ndarray:
         """int dJ1, dJ2, 0, dJ4 dt over the segment (shape (4, P); dJ3 is integrated apart),
-        from the agents' positions S and ds/dTheta D at the nodes (see :meth:`_paths`) and the
-        increments of :meth:`_segment`, on the segment's rule.
+        from the agents' positions at the nodes, their ds/dTheta D there (see :meth:`_paths`) and
+        the increments of :meth:`_segment`, on the segment's rule.
 
         J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj with
         Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments of the objective),
@@ -227,22 +227,21 @@ class IPAEstimator:
         out[0] = (a @ self.dX) * T + sum(a[i] * (w @ inc[:n]) for i, inc in dX.items())
         if s.delivers:
             out[1] = (a @ self.dY) * T + sum(a[rows].sum() * (w @ inc[:n]) for rows, inc in dY)
-        Sj = np.stack(S)  # (N, n, 2)
+        Sj = seg.S  # (N, n, 2)
         Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
              + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
         g4 = (a[:, None] * self.dX).T @ (Q @ w) + sum(a[i] * ((w * Q[i]) @ inc[:n]) for i, inc in dX.items())
         aX = a[:, None] * X
         c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
+        grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
+        if obj.base_moments is not None:
+            QB = obj.base_moments.quadratic(Sj)  # (N, n)
+            g4 += np.einsum("i,ijp->jp", a, self.dZ).T @ (QB @ w)
+            g4 += sum(a[rows].sum() * ((w * QB[j]) @ inc[:n]) for rows, j, inc in dZ)
+            grad_s += np.einsum("i,ijn->jn", a, Z)[:, :, None] * obj.base_moments.gradient(Sj)
         for j in range(s.N):
-            grad_s = 2.0 * (S[j] * c0[:, None] - c1)  # (n, 2): d/ds_j of the targets' part
-            if obj.base_moments is not None:
-                QB = obj.base_moments.quadratic(S[j])
-                g4 += (a @ self.dZ[:, j]) * (w @ QB)
-                g4 += sum(a[rows].sum() * ((w * QB) @ inc[:n]) for rows, jj, inc in dZ if jj == j)
-                if D[j] is not None:
-                    grad_s = grad_s + (a @ Z[:, j, :])[:, None] * obj.base_moments.gradient(S[j])
             if D[j] is not None:
-                g4 += _contract(w[:, None] * grad_s, D[j])
+                g4 += _contract(w[:, None] * grad_s[j], D[j])
         out[3] = g4
         return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
