@@ -162,12 +162,13 @@ class CellTable:
 
 def _expand(basis: np.ndarray, coefficients: np.ndarray, k: np.ndarray) -> np.ndarray:
     """sum_m basis[n, m] coefficients[k[n], m, ...] for each point n, shape (n,) + tail: by
-    matrix products where einsum's per-call cost would dominate."""
+    matrix products where einsum's per-call cost would dominate (np.take gathers the cells'
+    coefficients faster than fancy indexing)."""
     if coefficients.ndim <= 3 and k.size == 1:  # (1, m) @ (m,) or (m, P)
         return basis @ coefficients[k[0]]
     if coefficients.ndim == 3:
-        return np.matmul(basis[:, None, :], coefficients[k])[:, 0]
-    return np.einsum("nm,nm...->n...", basis, coefficients[k])
+        return np.matmul(basis[:, None, :], np.take(coefficients, k, axis=0))[:, 0]
+    return np.einsum("nm,nm...->n...", basis, np.take(coefficients, k, axis=0))
 
 
 def legendre_basis(y: np.ndarray, degree: int) -> np.ndarray:
