@@ -1,8 +1,10 @@
 """How much of the IPA cost each part of the estimator carries, on the mission of bench_ipa.py:
 the gradient run against a plain run, in full, then with dJ3 switched off, then also the
 dJ1, dJ2, dJ4 integrals, leaving the state derivatives X', Z', Y' (ds/dTheta at the nodes, the
-running integrals, tau' at events). The parts are switched off by replacing their methods for
-the measurement only (the gradient is then wrong); round robin in one run, medians.
+running integrals, tau' at events), and in full but with ds/dTheta only for the agents whose
+flows need it. The parts are switched off by replacing their methods for the measurement only
+(the gradient is then wrong); round robin in one run, CPU time, the median of each repeat's
+ratios.
 
     python benchmarks/ipa_floor.py [--repeats 7]
 """
@@ -24,23 +26,46 @@ from bench_ipa import curve_mission  # noqa: E402
 from models.simulate import simulate  # noqa: E402
 from policies.ipa import IPAEstimator, simulate_with_gradient  # noqa: E402
 
+_PATHS = IPAEstimator._paths
+
+
+def _paths_for_flows(self, seg, idle, t3):
+    """IPAEstimator._paths with ds/dTheta only for the agents some flow of the mode needs
+    (collecting or delivering) and zeros for the others, which only dJ3 and dJ4 use: a bound
+    on what contracting dJ3, dJ4 without forming ds/dTheta could save. (A mode whose dJ3 mesh
+    is graded deeper, rare, keeps the full method.)"""
+    if idle and t3 is not seg.nodes:
+        return _PATHS(self, seg, idle, t3)
+    mode = seg.mode
+    flows = set(mode.connected[mode.connected >= 0].tolist()) | set(np.flatnonzero(mode.at_base).tolist())
+    zeros = np.zeros((seg.nodes.size, 2, self.P))
+    S = list(seg.S)
+    D = [None if self.slices[j] is None else self.ds(j, seg.nodes) if j in flows else zeros
+         for j in range(self.system.N)]
+    S3, D3 = [None] * self.system.N, [None] * self.system.N
+    for j in idle:
+        S3[j], D3[j] = S[j], D[j]
+    return S, D, S3, D3
+
+
 CUTS = (
     ("full estimator", {}),
     ("without dJ3", {"_idle": lambda self, seg: []}),
     ("without dJ3 and the dJ1, dJ2, dJ4 integrals",
      {"_idle": lambda self, seg: [], "_integrals": lambda self, *args: np.zeros((4, self.P))}),
+    ("ds/dTheta only for the agents a flow needs", {"_paths": _paths_for_flows}),
 )
 
 
 def timed(replaced: dict, mission) -> float:
-    """Wall time of one gradient run with the methods in ``replaced`` swapped in."""
+    """CPU time of one gradient run with the methods in ``replaced`` swapped in."""
     saved = {name: getattr(IPAEstimator, name) for name in replaced}
     for name, method in replaced.items():
         setattr(IPAEstimator, name, method)
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         simulate_with_gradient(mission)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     finally:
         for name, method in saved.items():
             setattr(IPAEstimator, name, method)
@@ -54,16 +79,16 @@ def main(argv=None) -> int:
     simulate_with_gradient(mission)  # warm up
     plain, runs = [], {label: [] for label, _ in CUTS}
     for _ in range(args.repeats):  # round robin, so that the machine's load hits all alike
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         simulate(mission, plot_samples=0)
-        plain.append(time.perf_counter() - t0)
+        plain.append(time.process_time() - t0)
         for label, replaced in CUTS:
             runs[label].append(timed(replaced, mission))
-    p = statistics.median(plain)
-    print(f"{'plain simulation':46s} {p:.4f} s")
+    print(f"{'plain simulation':46s} {statistics.median(plain):.4f} s  "
+          "(CPU time, medians; ratios: of each repeat's runs)")
     for label, times in runs.items():
-        g = statistics.median(times)
-        print(f"{label:46s} {g:.4f} s  ({g / p:.2f}x)")
+        ratio = statistics.median(g / p for g, p in zip(times, plain))
+        print(f"{label:46s} {statistics.median(times):.4f} s  ({ratio:.2f}x)")
     return 0
 
 

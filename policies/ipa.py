@@ -201,7 +201,8 @@ class IPAEstimator:
                 # the idling product's distances at the dJ3 nodes: the segment's, unless graded deeper
                 d, log_p = seg.disks if t3 is seg.nodes else s.objective.disk_distances(S3[j][None])
                 k = j if t3 is seg.nodes else 0
-                self.integrals[2] += self._idling_gradient(j, S3[j], D3[j], w3, d[:, k], log_p[k]) / s.objective.norm.M_I
+                dJ3 = self._idling_gradient(j, S3[j], D3[j], w3, d[:, k], log_p[k])
+                self.integrals[2] += dJ3 / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
         for i, inc in dX.items():
             self.dX[i] += inc[-1]
