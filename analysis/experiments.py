@@ -34,11 +34,13 @@ class ExperimentError(ValueError):
 @dataclass(frozen=True)
 class ExperimentOutput:
     """What an experiment produced: ``table`` (written as ``NAME.csv``), ``markdown`` (the body
-    of ``NAME.md``) and the file names of the ``figures`` it wrote into its output folder."""
+    of ``NAME.md``), the file names of the ``figures`` it wrote into its output folder, and the
+    ``report_columns`` of the table that ``report.md`` shows (None: all of them)."""
 
     table: pd.DataFrame
     markdown: str
     figures: list[str] = field(default_factory=list)
+    report_columns: list[str] | None = None
 
 
 ExperimentFn = Callable[[Path, bool], ExperimentOutput]
@@ -93,6 +95,9 @@ def run_experiment(experiment: Experiment, out_dir: Path, quick: bool) -> Experi
     missing = [f for f in output.figures if not (out_dir / f).is_file()]
     if missing:
         raise RuntimeError(f"experiment {experiment.name} did not write its figures {missing}")
+    unknown = [c for c in output.report_columns or () if c not in output.table.columns]
+    if unknown:
+        raise RuntimeError(f"experiment {experiment.name}: report_columns not in its table: {unknown}")
     write_frame_csv(output.table, out_dir / f"{experiment.name}.csv")
     text = f"# {experiment.name}: {experiment.title}\n\n{output.markdown.rstrip()}\n"
     (out_dir / f"{experiment.name}.md").write_text(text, encoding="utf-8")

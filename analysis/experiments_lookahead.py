@@ -183,7 +183,9 @@ as deep as the targets, which holds every visit order; it is at the optimum on {
 
 ![{figure}]({figure})
 """
-    return ExperimentOutput(table=table, markdown=body, figures=[figure])
+    main = ["instance", "lookahead", "reward", "optimal", "gap_pct", "is_optimal", "decisions",
+            "visit_tree_reward", "thesis_reward", "thesis_optimal"]
+    return ExperimentOutput(table=table, markdown=body, figures=[figure], report_columns=main)
 
 
 # ------------------------------------------------------------------------------ table-2.3

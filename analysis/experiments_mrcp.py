@@ -242,4 +242,7 @@ Wall time of the whole table: {wall:.1f} s.
 
 ![{figure}]({figure})
 """
-    return ExperimentOutput(table=table, markdown=body, figures=[figure])
+    main = ["instance", "optimal", "crh_2step", "crh_3step", "limited_range", "min_error_pct", "crh_2opt",
+            "limited_range_2opt", "min_error_2opt_pct", "nn_2opt", "sum_tau_optimal", "sum_tau_crh_3step"]
+    return ExperimentOutput(table=table, markdown=body, figures=[figure],
+                            report_columns=main + [c for c in table.columns if c.startswith("thesis_")])

@@ -98,7 +98,12 @@ def write_report(
         parts.append(f"## {exp.name}: {exp.title}\n")
         parts.append(f"Details: [{exp.name}.md]({exp.name}.md) · data: [{exp.name}.csv]"
                      f"({exp.name}.csv)\n")
-        parts.append(markdown_table(output.table))
+        if output.report_columns is None:
+            parts.append(markdown_table(output.table))
+        else:
+            parts.append(f"Main columns ({len(output.report_columns)} of {output.table.shape[1]}; "
+                         "all of them in the details and the data):\n")
+            parts.append(markdown_table(output.table[output.report_columns]))
         parts.extend(f"![{fig}]({fig})\n" for fig in output.figures)
     path = out_dir / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")

@@ -381,3 +381,24 @@ def test_the_parser_choices_are_the_library_s():
     assert cli.FAMILIES == optimize.FAMILIES and cli.AIMS == optimize.AIMS
     assert cli.ACTIVE_SETS == tuple(crh.ACTIVE_SETS)
     assert cli.TREES == crh.TREES and cli.HEADING_SETS == crh.HEADING_SETS
+
+
+def test_report_shows_an_experiments_main_columns(tmp_path):
+    import pandas as pd
+
+    from analysis.experiments import Experiment, ExperimentOutput
+    from analysis.report import write_report
+
+    table = pd.DataFrame({"instance": ["a"], "tour": [37705.0], "detail": [1.5], "thesis_tour": [38011.0]})
+    whole = ExperimentOutput(table=table, markdown="")
+    main = ExperimentOutput(table=table, markdown="", report_columns=["instance", "tour", "thesis_tour"])
+    report = write_report(tmp_path, [(Experiment("x", "X", lambda out, quick: whole), whole),
+                                     (Experiment("y", "Y", lambda out, quick: main), main)], "test").read_text()
+    x, y = report.split("## x: X")[1].split("## y: Y")
+    assert "| instance | tour | detail | thesis_tour |" in x and "| a | 37705 | 1.5 | 38011 |" in x
+    assert "| instance | tour | thesis_tour |" in y and "| detail" not in y and "3 of 4" in y
+    from analysis.experiments import run_experiment
+
+    wrong = ExperimentOutput(table=table, markdown="", report_columns=["instance", "length"])
+    with pytest.raises(RuntimeError, match="length"):
+        run_experiment(Experiment("z", "Z", lambda out, quick: wrong), tmp_path, False)
