@@ -193,6 +193,8 @@ def test_arc_length_and_its_gradient_match_adaptive_quadrature(shape):
     t = np.random.default_rng(4).uniform(0.0, 3.0 * motion.lap_time, 40)  # rho(t) inverts S
     laps = np.floor(t / motion.lap_time)
     np.testing.assert_allclose(motion._arc_to(motion.rho(t)) + laps * motion.length, 0.8 * t, rtol=0, atol=1e-13 * motion.length)
+    one = np.array([motion.rho(np.array([tk]))[0] for tk in t])  # one time at a time: the float path
+    np.testing.assert_allclose(one, motion.rho(t), rtol=0, atol=1e-13 * shape.period)
 
 
 
