@@ -494,6 +494,15 @@ class FourierCurve(CurveShape):
         return self._tangent_from(cx, cy), self._gradient_from(sx, cx, sy, cy, tangent=False)
 
 
+def _hermite_start(s, S0, S1, e0, e1, v0, v1):
+    """The phase solve's start: the cubic Hermite interpolant of the inverse rho(S) on the cell
+    [e0, e1] (arc lengths S0, S1, slopes 1 / |x_rho| = 1 / v0, 1 / v1 at its edges), at arc
+    length s. Arrays or floats: the same operations either way."""
+    dS = S1 - S0
+    u = (s - S0) / dS
+    return e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u) + dS * u * (1.0 - u) * ((1.0 - u) / v0 - u / v1)
+
+
 class CurveMotion(Motion):
     """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
 
@@ -585,11 +594,7 @@ class CurveMotion(Motion):
         s = np.mod(self.speed * t, self.length)
         k = quadrature.cell_of(self._S, s, self._edges.size - 1)
         e0, e1 = self._edges[k], self._edges[k + 1]
-        # start: the cubic Hermite interpolant of the inverse rho(S), slopes 1 / |x_rho| at the edges
-        dS = self._S[k + 1] - self._S[k]
-        u = (s - self._S[k]) / dS
-        rho = (e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u)
-               + dS * u * (1.0 - u) * ((1.0 - u) / self._edge_speed[k] - u / self._edge_speed[k + 1]))
+        rho = _hermite_start(s, self._S[k], self._S[k + 1], e0, e1, self._edge_speed[k], self._edge_speed[k + 1])
         rho = np.minimum(np.maximum(rho, e0), e1)
         tol = 4.0 * EPS * self.length
         for _ in range(6):  # quadratic convergence: one step, then the check, from the Hermite start
@@ -612,11 +617,7 @@ class CurveMotion(Motion):
         s = math.fmod(self.speed * t, self.length)
         k = min(max(bisect.bisect_right(S, s) - 1, 0), cells - 1)
         e0, e1 = edges[k], edges[k + 1]
-        dS = S[k + 1] - S[k]
-        u = (s - S[k]) / dS
-        rho = (e0 + (e1 - e0) * u * u * (3.0 - 2.0 * u)
-               + dS * u * (1.0 - u) * ((1.0 - u) / speed[k] - u / speed[k + 1]))
-        rho = min(max(rho, e0), e1)
+        rho = min(max(_hermite_start(s, S[k], S[k + 1], e0, e1, speed[k], speed[k + 1]), e0), e1)
         tol = 4.0 * EPS * self.length
         cell = np.array([k])
         mid, half, F0, integral = float(arc.mid[k]), float(arc.half[k]), S[k], arc._integral[k]
