@@ -153,6 +153,16 @@ class CellTable:
             return _expand(basis[:, :-1], self._interpolant, k)
         return self.at_edges[k] + _expand(basis, self._integral, k)
 
+    def weighted_sum(self, located: tuple[np.ndarray, np.ndarray], c: np.ndarray) -> np.ndarray:
+        """sum_n c[n] F(x_n) at points from :meth:`locate`, shape tail, without forming F at
+        each point: the weights are summed per cell, then met with the cells' coefficients."""
+        k, basis = located
+        cells, m = self.half.size, basis.shape[1]
+        per_cell = np.bincount((k[:, None] * m + np.arange(m)).ravel(), weights=(c[:, None] * basis).ravel(),
+                               minlength=cells * m)
+        return (np.bincount(k, weights=c, minlength=cells) @ self.at_edges[:-1].reshape(cells, -1)
+                + per_cell @ self._integral.reshape(cells * m, -1)).reshape(self.at_edges.shape[1:])
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
         x = np.asarray(x, float)
@@ -265,7 +275,27 @@ def running_adaptive(
 ) -> np.ndarray:
     """:func:`running` for an integrand that may not be smooth on the rule's panels: the
     integrals from a to each node of :func:`nodes` (a, b, ...) and to b, shape (n + 1, ...),
-    from the ``values`` at those nodes and ``f`` (as for :func:`cumulative`) where more are needed.
+    from the ``values`` at those nodes and ``f`` (as for :func:`cumulative`) where more are
+    needed, on the panels of :func:`adaptive_panels` (same arguments). Where the rule's panels
+    suffice this is :func:`running` and ``f`` is never called."""
+    values = np.asarray(values, dtype=float)
+    if b <= a:
+        return np.zeros((1,) + values.shape[1:])
+    edges, vals, refined = adaptive_panels(values, f, a, b, max_panel, cuts=cuts, point=point, width=width,
+                                           reach=reach, tol=tol, order=order, levels=levels)
+    if not refined:
+        return running(values, a, b, max_panel, order, levels)
+    return CellTable(vals, edges, order)(np.append(nodes(a, b, max_panel, order, levels)[0], b))
+
+
+def adaptive_panels(
+    values: np.ndarray, f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float, *,
+    cuts: np.ndarray = np.empty(0), point: float | None = None, width: float = 0.0, reach: float = 0.0,
+    tol: float = ADAPTIVE_TOL, order: int = ORDER, levels: Levels = GRADING_LEVELS,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The panels (edges) on which an integrand known by its ``values`` at the nodes of
+    :func:`nodes` (a, b, ...) and by ``f`` elsewhere is resolved, its values at their Gauss
+    points, shape (panels, order, ...), and whether they refine the rule's own panels (b > a).
 
     The panels are cut at ``cuts`` (kinks), and within ``reach`` of ``point`` (a feature of
     ``width``, e.g. the direction to a target an agent passes close by, which turns on the time
@@ -273,11 +303,8 @@ def running_adaptive(
     Then every panel whose interpolant's Legendre tail exceeds ``tol`` is bisected, until none
     is (within :data:`ADAPTIVE_ROUNDS` rounds and :data:`ADAPTIVE_GROWTH` times the panels). No
     panel is refined below :data:`RESOLUTION` of the time: there a narrower feature acts as a
-    jump at the cut, and rounding (positions differing by 1e-15) is all the tail shows.
-    Where the rule's panels suffice this is :func:`running` and ``f`` is never called."""
+    jump at the cut, and rounding (positions differing by 1e-15) is all the tail shows."""
     values = np.asarray(values, dtype=float)
-    if b <= a:
-        return np.zeros((1,) + values.shape[1:])
     edges0 = _edges(a, b, max_panel, levels)
     vals0 = values.reshape((edges0.size - 1, order) + values.shape[1:])
     smallest = RESOLUTION * max(1.0, abs(a), abs(b))
@@ -289,7 +316,7 @@ def running_adaptive(
     extra = extra[(extra > a) & (extra < b)]
     bad = _unresolved(vals0, order, tol) & (np.diff(edges0) > smallest)
     if extra.size == 0 and not bad.any():
-        return running(values, a, b, max_panel, order, levels)
+        return edges0, vals0, False
     edges = np.unique(np.concatenate((edges0, extra)))
     vals = _refill(edges0, vals0, edges, f, order)
     for _ in range(ADAPTIVE_ROUNDS):
@@ -298,7 +325,26 @@ def running_adaptive(
             break
         finer = np.unique(np.concatenate((edges, 0.5 * (edges[:-1] + edges[1:])[bad])))
         vals, edges = _refill(edges, vals, finer, f, order), finer
-    return CellTable(vals, edges, order)(np.append(nodes(a, b, max_panel, order, levels)[0], b))
+    return edges, vals, True
+
+
+def running_adjoint(edges: np.ndarray, omega: np.ndarray, ts: np.ndarray, order: int = ORDER) -> np.ndarray:
+    """The transpose of a running integral: the weights W at the Gauss points of the panels
+    ``edges`` (shape (panels, order)) with sum_k omega[k] F(ts[k]) = sum W f for every f, where
+    F is the running integral from edges[0] of f's interpolant on each panel (:class:`CellTable`
+    on those panels, :func:`running` on a rule's own ones). With c(k) the panel of ts[k] and B_k
+    its Legendre basis there, F(ts[k]) = sum_{p < c(k)} half_p w . f_p + half_c(k) B_k G f_c(k)
+    (G of :func:`_integral_coefficients`), so W_p = half_p (w sum_{k: c(k) > p} omega_k +
+    G^T sum_{k: c(k) = p} omega_k B_k)."""
+    x, w = _reference(order)
+    half = 0.5 * np.diff(edges)
+    k = cell_of(edges, ts, half.size)
+    basis = legendre_basis((ts - (edges[k] + half[k])) / np.where(half[k] > 0.0, half[k], np.inf), order)
+    own = np.zeros((half.size, order + 1))
+    np.add.at(own, k, omega[:, None] * basis)
+    per_panel = np.bincount(k, weights=omega, minlength=half.size)
+    later = per_panel[::-1].cumsum()[::-1] - per_panel  # sum of omega over the panels after p
+    return half[:, None] * (later[:, None] * w + own @ _integral_coefficients(order))
 
 
 def cumulative(f: Callable[[np.ndarray], np.ndarray], a: float, ts: np.ndarray, order: int = ORDER) -> np.ndarray:

@@ -118,6 +118,23 @@ class Motion(ABC):
         """ds(t)/dTheta_j, shape (n, 2, len(parameters)); only motions with parameters have it."""
         raise NotImplementedError(f"{type(self).__name__} has no parameters")
 
+    def dposition_weighted(self, t: np.ndarray, G: np.ndarray, exact: bool = True, phase: object = None
+                           ) -> np.ndarray:
+        """sum_n G[n] . ds(t_n)/dTheta_j for weights G (n, 2), shape (len(parameters),): what a
+        reverse-mode gradient (:mod:`policies.ipa_adjoint`) contracts ds/dTheta with (``phase``:
+        :meth:`join_phases` of the times' :meth:`phase` s, if kept)."""
+        return G.ravel() @ self.dposition(t, exact).reshape(2 * np.size(t), -1)
+
+    def phase(self, t: np.ndarray) -> object:
+        """What :meth:`dposition_weighted` can reuse of the times t later, cheap to take while
+        the motion has just been evaluated there (None: nothing)."""
+        return None
+
+    @staticmethod
+    def join_phases(phases: list) -> object:
+        """One :meth:`phase` for the times of several, concatenated in order."""
+        return None
+
     def penalty_gradient(self) -> np.ndarray:
         """d/dTheta_j of the motion's term in J outside the integral (the base penalty of an
         ellipse sequence, (4.76)); zero for the other motions."""
@@ -572,6 +589,31 @@ class CurveMotion(Motion):
         drho = -dS / np.hypot(tangent[:, 0], tangent[:, 1])[:, None]
         grad += tangent[:, :, None] * drho[:, None, :]
         return grad
+
+    def phase(self, t: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """rho and its place in the arc-length tables (:meth:`_phase`; memoized for recent times)."""
+        return self._phase(np.atleast_1d(np.asarray(t, float)))
+
+    @staticmethod
+    def join_phases(phases: list) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        return (np.concatenate([rho for rho, _ in phases]),
+                (np.concatenate([k for _, (k, _) in phases]), np.concatenate([basis for _, (_, basis) in phases])))
+
+    def dposition_weighted(self, t: np.ndarray, G: np.ndarray, exact: bool = True, phase: object = None
+                           ) -> np.ndarray:
+        """:meth:`Motion.dposition_weighted` without forming ds/dTheta's phase part: with
+        c_n = G_n . x_rho / |x_rho|, sum_n G_n . ds_n = sum_n G_n . dx/dTheta - (c . lap) dL/dTheta
+        - sum_n c_n dS/dTheta(rho_n) (:meth:`dposition`), the last sum taken per cell of the
+        dS/dTheta table (:meth:`des.quadrature.CellTable.weighted_sum`)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        rho, located = self._phase(t) if phase is None else phase
+        if not exact:
+            return G.ravel() @ self.shape.point_gradient(rho).reshape(2 * t.size, -1)
+        tangent, grad = self.shape.tangent_and_point_gradient(rho)
+        c = (G[:, 0] * tangent[:, 0] + G[:, 1] * tangent[:, 1]) / np.hypot(tangent[:, 0], tangent[:, 1])
+        lap = np.floor(self.speed * t / self.length)
+        return (G.ravel() @ grad.reshape(2 * t.size, -1) - (c @ lap) * self.length_gradient
+                - self._arc_gradient.weighted_sum(located, c))
 
     def _arc_to(self, rho: np.ndarray) -> np.ndarray:
         """Arc length from 0 to rho in [0, period]."""

@@ -136,6 +136,22 @@ class IPAEstimator:
             S3[j], D3[j] = at[:, :2], at[:, 2:].reshape(t3.size, 2, self.P)
         return S, D, S3, D3
 
+    def _pass_grading(self, j: int, seg: Segment, w: np.ndarray, dist: np.ndarray) -> dict:
+        """How the running integral of grad d . s'_j towards w over the segment is refined
+        (:func:`des.quadrature.adaptive_panels`): cut at the path's kinks and, where agent j
+        passes w within CLOSE_PASS panels' flight (``dist`` at the nodes), graded towards the
+        closest approach, since grad d turns on the time scale delta / v there (delta the
+        closest distance)."""
+        motion, n = self.system.motions[j], seg.nodes.size
+        grading = {"cuts": motion.breakpoints(seg.start, seg.end)}
+        if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
+            k = int(np.argmin(dist))
+            t_close = motion.closest_time(w, seg.start if k == 0 else seg.nodes[k - 1],
+                                          seg.end if k == n - 1 else seg.nodes[k + 1])
+            delta = float(np.linalg.norm(motion.position(np.array([t_close]))[0] - w))
+            grading.update(point=t_close, width=delta / motion.speed, reach=CLOSE_PASS * QUAD_PANEL)
+        return grading
+
     # ---------------------------------------------------------------- between events
     def _segment(self, seg: Segment) -> None:
         """Integrate X', Z', Y' and dJ1, dJ2, dJ3, dJ4 over one mode. Only the states some
@@ -163,23 +179,14 @@ class IPAEstimator:
             def moved(j: int, w: np.ndarray) -> np.ndarray:
                 """int grad d . s'_j from the segment's start to each node and to its end, from
                 the values at the nodes where one polynomial per panel resolves them (the panels
-                are bisected where not: a sharp turn of the curve, a kink). Where the agent
-                passes w within CLOSE_PASS panels' flight, grad d turns on the time scale
-                delta / v (delta the closest distance): the panels there are first graded
-                towards the closest approach."""
+                are bisected where not: a sharp turn of the curve, a kink; and graded towards a
+                close pass, :meth:`_pass_grading`)."""
                 motion = s.motions[j]
                 dist = np.hypot(S[j][:, 0] - w[0], S[j][:, 1] - w[1])
                 values = self._distance_gradient(S[j], D[j], w, dist)
-                close = {}
-                if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
-                    k = int(np.argmin(dist))
-                    t_close = motion.closest_time(w, seg.start if k == 0 else seg.nodes[k - 1],
-                                                  seg.end if k == n - 1 else seg.nodes[k + 1])
-                    delta = float(np.linalg.norm(motion.position(np.array([t_close]))[0] - w))
-                    close = {"point": t_close, "width": delta / motion.speed, "reach": CLOSE_PASS * QUAD_PANEL}
                 return quadrature.running_adaptive(
                     values, lambda u: self._distance_gradient(motion.position(u), self.ds(j, u), w),
-                    seg.start, seg.end, QUAD_PANEL, cuts=motion.breakpoints(seg.start, seg.end), **close)
+                    seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, w, dist))
 
             for i in np.flatnonzero(mode.connected >= 0):
                 c = mode.connected[i]
@@ -201,7 +208,7 @@ class IPAEstimator:
                 # the idling product's distances at the dJ3 nodes: the segment's, unless graded deeper
                 d, log_p = seg.disks if t3 is seg.nodes else s.objective.disk_distances(S3[j][None])
                 k = j if t3 is seg.nodes else 0
-                dJ3 = self._idling_gradient(j, S3[j], D3[j], w3, d[:, k], log_p[k])
+                dJ3 = _contract(self._idling_weights(j, S3[j], w3, d[:, k], log_p[k]), D3[j])
                 self.integrals[2] += dJ3 / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
         for i, inc in dX.items():
@@ -215,44 +222,51 @@ class IPAEstimator:
     def _integrals(self, seg: Segment, D, dX, dZ, dY) -> np.ndarray:
         """int dJ1, dJ2, 0, dJ4 dt over the segment (shape (4, P); dJ3 is integrated apart),
         from the agents' positions at the nodes, their ds/dTheta D there (see :meth:`_paths`) and
-        the increments of :meth:`_segment`, on the segment's rule.
-
-        J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj with
-        Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments of the objective),
-        so grad_s sum_i alpha_i X_i Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
+        the increments of :meth:`_segment`, on the segment's rule (J4's parts: :meth:`_j4_parts`)."""
         s, obj = self.system, self.system.objective
         nz, a, w = obj.norm, obj.alpha, seg.weights
         n, T = w.size, w.sum()
-        X, Z = seg.X[:, :n], seg.Z[:, :, :n]
         out = np.zeros((4, self.P))
         out[0] = (a @ self.dX) * T + sum(a[i] * (w @ inc[:n]) for i, inc in dX.items())
         if s.delivers:
             out[1] = (a @ self.dY) * T + sum(a[rows].sum() * (w @ inc[:n]) for rows, inc in dY)
-        Sj = seg.S  # (N, n, 2)
-        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
-             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
+        Q, QB, grad_s = self._j4_parts(seg)
         g4 = (a[:, None] * self.dX).T @ (Q @ w) + sum(a[i] * ((w * Q[i]) @ inc[:n]) for i, inc in dX.items())
-        aX = a[:, None] * X
-        c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
-        grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
-        if obj.base_moments is not None:
-            QB = obj.base_moments.quadratic(Sj)  # (N, n)
+        if QB is not None:
             g4 += np.einsum("i,ijp->jp", a, self.dZ).T @ (QB @ w)
             g4 += sum(a[rows].sum() * ((w * QB[j]) @ inc[:n]) for rows, j, inc in dZ)
-            grad_s += np.einsum("i,ijn->jn", a, Z)[:, :, None] * obj.base_moments.gradient(Sj)
         for j in range(s.N):
             if D[j] is not None:
                 g4 += _contract(w[:, None] * grad_s[j], D[j])
         out[3] = g4
         return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
-    def _idling_gradient(self, j: int, S: np.ndarray, ds: np.ndarray, weights: np.ndarray, d: np.ndarray,
-                         log_p: np.ndarray) -> np.ndarray:
-        """The quadrature sum of dI_j/dTheta (shape (P,)) with the rule's ``weights`` at the nodes
-        where agent j is at S with ds/dTheta ``ds``, its distances d (M + 1, n) to the disks and
-        log P_j (n,) (:meth:`models.objective.Objective.disk_distances`), for I_j = log(1 + P_j),
-        P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P) sum_k grad d_k . s' / d_k^+
-        while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
+    def _j4_parts(self, seg: Segment) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj at the
+        segment's nodes, with Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments
+        of the objective), taken apart for its derivative: sum_j Q_ij (M, n), Q_Bj (N, n; None
+        without a base) and d/ds_j of the integrand (N, n, 2), where grad_s sum_i alpha_i X_i
+        Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
+        s, obj = self.system, self.system.objective
+        n, Sj = seg.nodes.size, seg.S  # (N, n, 2)
+        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
+             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
+        aX = obj.alpha[:, None] * seg.X[:, :n]
+        c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
+        grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
+        QB = None
+        if obj.base_moments is not None:
+            QB = obj.base_moments.quadratic(Sj)  # (N, n)
+            grad_s += np.einsum("i,ijn->jn", obj.alpha, seg.Z[:, :, :n])[:, :, None] * obj.base_moments.gradient(Sj)
+        return Q, QB, grad_s
+
+    def _idling_weights(self, j: int, S: np.ndarray, weights: np.ndarray, d: np.ndarray, log_p: np.ndarray
+                        ) -> np.ndarray:
+        """G (n, 2) with G[n] . ds_j/dTheta summed over the nodes the quadrature sum of
+        dI_j/dTheta with the rule's ``weights`` at the nodes where agent j is at S, its distances
+        d (M + 1, n) to the disks and log P_j (n,) (:meth:`models.objective.Objective.disk_distances`),
+        for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P)
+        sum_k grad d_k . s' / d_k^+ while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
         obj = self.system.objective
         rel = S[None] - obj.disk_centers[:, None, :]  # (M + 1, n, 2)
         dplus = d - obj.disk_radii[:, j, None]
@@ -260,7 +274,7 @@ class IPAEstimator:
         safe = np.where(dplus > 0.0, dplus, 1.0)
         weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
         pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
-        return _contract(weight[:, None] * pull, ds)
+        return weight[:, None] * pull
 
     # ---------------------------------------------------------------- at events
     def on_event(self, event: Event, view: HarvestingView) -> None:
@@ -268,19 +282,31 @@ class IPAEstimator:
         new = view.mode
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
-            old = self.mode  # f(tau-) - f(tau+) is nonzero only where the mode changed
-            targets, agents = old.changes(new)
-            fX0, fZ0, fY0 = s.flows(t, old, targets, agents)
-            fX1, fZ1, fY1 = s.flows(t, new, targets, agents)
-            self.dX += (fX0 - fX1)[:, None] * tau
-            self.dZ += (fZ0 - fZ1)[:, :, None] * tau
-            self.dY += (fY0 - fY1)[:, None] * tau
+            fX, fZ, fY = self._flow_jumps(t, self.mode, new)
+            self.dX += fX[:, None] * tau
+            self.dZ += fZ[:, :, None] * tau
+            self.dY += fY[:, None] * tau
         if event.kind == "xi0":  # Proposition 4.1: X'_i(tau+) = 0 exactly
             self.dX[event.target] = 0.0
         if event.kind == "zeta0":
             self.dZ[event.target, event.agent] = 0.0
         self.mode = new
         self._last = (t, tau)
+
+    def _flow_jumps(self, t: float, old: Mode, new: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f(tau-) - f(tau+) of (3.16) for X, Z, Y: nonzero only where the mode changed."""
+        targets, agents = old.changes(new)
+        fX0, fZ0, fY0 = self.system.flows(t, old, targets, agents)
+        fX1, fZ1, fY1 = self.system.flows(t, new, targets, agents)
+        return fX0 - fX1, fZ0 - fZ1, fY0 - fY1
+
+    def _queue_rate(self, event: Event) -> float:
+        """The time derivative of an emptying queue's guard: X_i' = sigma_i - what leaves it at
+        `xi0` (4.40), Z_ij' = what target i and agent j move at `zeta0` (4.60)."""
+        s, t, i, j = self.system, event.time, event.target, event.agent
+        if event.kind == "xi0":
+            return s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
+        return s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
 
     def _tau_prime(self, event: Event) -> np.ndarray:
         """d tau_k / dTheta by (3.18) for the event's guard."""
@@ -290,12 +316,10 @@ class IPAEstimator:
         if event.kind in ("delta0", "delta+", "base0", "base+"):
             d_theta, d_t = self._distance_rates(j, s.w[i] if event.kind.startswith("delta") else s.wB, t)
             return -d_theta / d_t
-        if event.kind == "xi0":  # guard X_i (4.40): X_i' = sigma_i - what leaves it
-            rate = s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
-            return -self.dX[i] / rate
-        if event.kind == "zeta0":  # guard Z_ij (4.60): what target i and agent j move
-            rate = s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
-            return -self.dZ[i, j] / rate
+        if event.kind == "xi0":  # guard X_i (4.40)
+            return -self.dX[i] / self._queue_rate(event)
+        if event.kind == "zeta0":  # guard Z_ij (4.60)
+            return -self.dZ[i, j] / self._queue_rate(event)
         if event.kind == "xi+":
             if t == self._last[0]:  # induced by the event just before it (a hand-over)
                 return self._last[1]
@@ -311,10 +335,15 @@ class IPAEstimator:
 
     def _distance_rates(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
         """d|s_j - w|/dTheta (P,) and d|s_j - w|/dt at time t: what the guards of (3.18) need."""
+        unit, d_t = self._direction(j, w, t)
+        return unit @ self.ds(j, np.array([t]))[0], d_t
+
+    def _direction(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+        """The unit vector from w to s_j(t) (grad_s |s_j - w|) and d|s_j - w|/dt at time t."""
         motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
         rel = motion.position(at)[0] - w
         unit = rel / np.linalg.norm(rel)
-        return unit @ self.ds(j, at)[0], float(unit @ motion.velocity(at)[0])
+        return unit, float(unit @ motion.velocity(at)[0])
 
     # ---------------------------------------------------------------- result
     def gradient(self) -> np.ndarray:

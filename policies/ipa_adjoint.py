@@ -1,0 +1,262 @@
+"""The IPA gradient of :mod:`policies.ipa` in reverse mode: the same derivative, at a cost that
+does not grow with the number of parameters.
+
+:class:`policies.ipa.IPAEstimator` carries X', Z', Y' forward, P columns each, and so forms
+ds/dTheta (n, 2, P) at every node of every mode. Yet everything it does is linear in ds/dTheta:
+the flows' increments integrate grad d . s' (4.39); the event-time derivatives tau' of (3.18)
+are ratios with ds/dTheta at the event or with the state derivatives themselves (4.40), (4.60);
+the jumps (3.16) and the resets of Propositions 4.1-4.3 are linear maps of the state
+derivatives. So dJ/dTheta = sum_j sum_n G_jn . ds_j/dTheta(t_n) for weights G that do not
+depend on Theta's layout, and they follow from one backward sweep over the run with the
+adjoint lambda = dJ/d(X', Z', Y') (one number per state, not P):
+
+* at the end, lambda_Z = (final weight) alpha_i / (T M_X) from Jf (4.21), lambda_X = lambda_Y = 0;
+* over a mode [a, b] (backwards), X'(b) = X'(a) + increments: lambda(a) = lambda(b) plus what
+  the mode's integrals of dJ1, dJ2, dJ4 weigh X'(a), Z'(a), Y'(a) with, and each flow's
+  increment k int_a^t grad d . s' is met by its weights omega at the nodes and lambda(b) at b:
+  the running integral's transpose (:func:`des.quadrature.running_adjoint`) turns them into
+  weights on grad d . s' at the panels' points, i.e. G = k W grad d there;
+* at an event, x'(tau+) = R (x'(tau-) + df tau') with R the resets: lambda(tau-) = R^T
+  lambda(tau+), and beta = lambda(tau+) . R df weighs tau': a distance guard adds
+  G = -beta grad d / d_t at the event time, `xi0` adds -beta / rate to lambda_X_i (tau' =
+  -X_i' / rate), `zeta0` likewise to lambda_Z_ij, and an `xi+` that an event at the same time
+  induced passes beta on to that event (tau' is its tau').
+
+dJ3's and dJ4's direct terms are weights at the nodes from the start. The contraction with
+ds/dTheta is one call per agent at the end (:meth:`models.motion.Motion.dposition_weighted`),
+on the phases kept while the run evaluated the motion. Where a forward running integral refines
+its panels by the tail of grad d . s' (P columns), this one refines them by that of
+(grad d, d-dot) at the same tolerance, the direction's turning and the path's: the two meshes
+can differ, and with them the gradients, by about the quadrature's tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from des import quadrature
+from des.events import Event
+from models.harvesting import QUAD_PANEL, HarvestingView, Segment
+from policies.ipa import IPAEstimator
+
+
+@dataclass
+class _Flow:
+    """One flow's increment over a mode, k int_a^t grad d . s'_agent, as the sweep needs it:
+    whose lambda it feeds at the mode's end (``ends``: (X rows, Z cells, Y rows) with signs),
+    its weights at the nodes, and the refined panels with grad d at their points."""
+
+    agent: int
+    k: float
+    ends: tuple[np.ndarray, np.ndarray, np.ndarray]  # +1/-1 on lambda_X (M,), lambda_Z (M, N), lambda_Y (M,)
+    omega: np.ndarray  # (n,) weights on the increment at the nodes
+    edges: np.ndarray
+    times: np.ndarray  # (panels * order,)
+    unit: np.ndarray  # (panels * order, 2): grad d at those times
+    phase: object
+
+
+@dataclass
+class _Mode:
+    """What a mode contributes to lambda at its start, and its flows."""
+
+    lam: tuple[np.ndarray, np.ndarray, np.ndarray]  # added to lambda_X, lambda_Z, lambda_Y
+    flows: list[_Flow]
+    nodes: np.ndarray
+    end: float
+
+
+@dataclass
+class _Jump:
+    """An event: the flow jumps df (None if it cannot move tau'), the resets, and tau'."""
+
+    time: float
+    jumps: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    reset_X: int | None
+    reset_Z: tuple[int, int] | None
+    guard: tuple  # ("distance", j, G per unit beta, phase) | ("state", "X"|"Z", index, 1/rate) | ("induced",) | ()
+
+
+class AdjointIPAEstimator(IPAEstimator):
+    """:class:`policies.ipa.IPAEstimator`'s gradient by a backward sweep (module docstring).
+    Same interface (``gradient()``, ``by_agent()``); it does not keep X', Z', Y'."""
+
+    def __init__(self, system, exact: bool = True) -> None:
+        super().__init__(system, exact)
+        T, obj = system.T, system.objective
+        nz = obj.norm
+        # the coefficient of each integral of (4.39) in dJ/dTheta (IPAEstimator.gradient)
+        self._c = obj.weights / (T * np.array([nz.M_X, nz.M_X, nz.M_I, nz.M_R]))
+        self._c_final = obj.final_weight / (T * nz.M_X) if system.delivers else 0.0
+        self._tape: list[_Mode | _Jump] = []
+        self._blocks: list[list[tuple[np.ndarray, np.ndarray, object]]] = [[] for _ in range(system.N)]
+        self._last_time = -1.0
+
+    def _add(self, j: int, times: np.ndarray, G: np.ndarray, phase: object) -> None:
+        """Weights G (n, 2) on ds_j/dTheta at ``times``."""
+        self._blocks[j].append((times, G, phase))
+
+    # ---------------------------------------------------------------- recording
+    def _segment(self, seg: Segment) -> None:
+        s, mode, obj = self.system, seg.mode, self.system.objective
+        n = seg.nodes.size
+        self.mode = mode
+        if not (self.P and n):
+            return
+        M, N = s.M, s.N
+        a, w = obj.alpha, seg.weights
+        c1, c2, c3, c4 = self._c
+        Q, QB, grad_s = self._j4_parts(seg)
+        phases = [None if sl is None else s.motions[j].phase(seg.nodes) for j, sl in enumerate(self.slices)]
+        for j, sl in enumerate(self.slices):
+            if sl is not None:
+                self._add(j, seg.nodes, (c4 * w)[:, None] * grad_s[j], phases[j])
+        lam_X = c1 * w.sum() * a + c4 * a * (Q @ w)
+        lam_Y = c2 * w.sum() * a if s.delivers else np.zeros(M)
+        lam_Z = c4 * np.outer(a, QB @ w) if QB is not None else np.zeros((M, N))
+        flows = []
+        for i in np.flatnonzero(mode.connected >= 0):
+            c = int(mode.connected[i])
+            if mode.empty[i] or self.slices[c] is None:
+                continue
+            ends = (np.zeros(M), np.zeros((M, N)), np.zeros(M))
+            ends[0][i], ends[1][i, c] = 1.0, -1.0
+            omega = c1 * a[i] * w + c4 * a[i] * w * Q[i] - (c4 * a[i] * w * QB[c] if QB is not None else 0.0)
+            flows.append(self._flow(seg, c, s.w[i], s.mu[i, c] / s.r[i, c], ends, omega))
+        if s.delivers:
+            for j in np.flatnonzero(mode.at_base):
+                rows = np.flatnonzero(mode.z_positive[:, j])
+                if rows.size == 0 or self.slices[j] is None:
+                    continue
+                ends = (np.zeros(M), np.zeros((M, N)), np.zeros(M))
+                ends[1][rows, j], ends[2][rows] = 1.0, -1.0
+                alpha = a[rows].sum()
+                omega = (c4 * alpha * w * QB[j] if QB is not None else 0.0) - c2 * alpha * w
+                flows.append(self._flow(seg, int(j), s.wB, s.beta[j] / s.rB[j], ends, omega))
+        idle = self._idle(seg)
+        if idle:
+            levels = self._idling_levels(seg, idle)
+            if levels == (quadrature.GRADING_LEVELS,) * 2:
+                for j in idle:
+                    G3 = self._idling_weights(j, seg.S[j], w, seg.disks[0][:, j], seg.disks[1][j])
+                    self._add(j, seg.nodes, c3 * G3, phases[j])
+            else:  # graded deeper: positions there interpolated from the nodes, as the forward run does
+                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
+                for j in idle:
+                    S3 = quadrature.interpolate(seg.S[j], seg.start, seg.end, QUAD_PANEL, t3)
+                    d, log_p = obj.disk_distances(S3[None])
+                    self._add(j, t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0]), None)
+        self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end))
+
+    def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float, ends, omega: np.ndarray) -> _Flow:
+        """The panels on which grad d . s'_j towards ``target`` is resolved over the segment,
+        judged by (grad d, d-dot) at the forward run's tolerance, and grad d at their points."""
+        motion = self.system.motions[j]
+
+        def direction(u: np.ndarray) -> np.ndarray:
+            rel = motion.position(u) - target
+            unit = rel / np.hypot(rel[:, 0], rel[:, 1])[:, None]
+            return np.column_stack((unit, np.einsum("nk,nk->n", unit, motion.velocity(u))))
+
+        rel = seg.S[j] - target
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        values = direction(seg.nodes)  # the nodes' phase is memoized: no new solve
+        edges, vals, refined = quadrature.adaptive_panels(
+            values, direction, seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, target, dist))
+        x, _ = quadrature._reference(quadrature.ORDER)
+        if refined:  # new times: their phase is solved with the others' at the end
+            half = 0.5 * np.diff(edges)
+            times, phase = ((edges[:-1] + half)[:, None] + half[:, None] * x).ravel(), None
+        else:
+            times, phase = seg.nodes, motion.phase(seg.nodes)
+        return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2], phase)
+
+    def on_event(self, event: Event, view: HarvestingView) -> None:
+        s, t, i, j = self.system, event.time, event.target, event.agent
+        new, kind = view.mode, event.kind
+        guard: tuple = ()
+        if not (event.exogenous or self.P == 0):
+            if kind in ("delta0", "delta+", "base0", "base+") and self.slices[j] is not None:
+                unit, d_t = self._direction(j, s.w[i] if kind.startswith("delta") else s.wB, t)
+                guard = ("distance", j, -unit[None] / d_t, s.motions[j].phase(np.array([t])))
+            elif kind in ("xi0", "zeta0"):
+                guard = ("state", kind, 1.0 / self._queue_rate(event))
+            elif kind == "xi+" and t == self._last_time:
+                guard = ("induced",)
+            elif kind == "xi+":
+                c = self.mode.connected[i]
+                if c >= 0 and self.slices[c] is not None:
+                    k = s.mu[i, c] / s.r[i, c]
+                    unit, d_t = self._direction(c, s.w[i], t)
+                    rate = -k * d_t - s.arrivals[i].slope(t)  # guard mu p - sigma (IPAEstimator._tau_prime)
+                    guard = ("distance", int(c), k * unit[None] / rate, s.motions[c].phase(np.array([t])))
+            elif kind not in ("delta0", "delta+", "base0", "base+"):
+                raise ValueError(f"unknown event kind {kind!r}")
+        jumps = self._flow_jumps(t, self.mode, new) if guard else None
+        self._tape.append(_Jump(t, jumps, i if kind == "xi0" else None, (i, j) if kind == "zeta0" else None, guard))
+        self.mode = new
+        self._last_time = t
+
+    # ---------------------------------------------------------------- the sweep
+    def gradient(self) -> np.ndarray:
+        s, obj = self.system, self.system.objective
+        lam_X, lam_Y = np.zeros(s.M), np.zeros(s.M)
+        lam_Z = np.broadcast_to(self._c_final * obj.alpha[:, None], (s.M, s.N)).copy()
+        flow_blocks: list[list] = [[] for _ in range(s.N)]
+        carry = 0.0  # beta handed back by an induced xi+
+        for item in reversed(self._tape):
+            if isinstance(item, _Mode):
+                for f in item.flows:
+                    eX, eZ, eY = f.ends
+                    omega = np.append(f.omega, eX @ lam_X + (eZ * lam_Z).sum() + eY @ lam_Y)
+                    W = quadrature.running_adjoint(f.edges, omega, np.append(item.nodes, item.end))
+                    flow_blocks[f.agent].append((f.times, (f.k * W.ravel())[:, None] * f.unit, f.phase))
+                lam_X += item.lam[0]
+                lam_Z += item.lam[1]
+                lam_Y += item.lam[2]
+                continue
+            beta, carry = carry, 0.0
+            if item.reset_X is not None:  # R^T: X_i' is set to 0 at xi0, not carried (Proposition 4.1)
+                lam_X[item.reset_X] = 0.0
+            if item.reset_Z is not None:
+                lam_Z[item.reset_Z] = 0.0
+            if item.jumps is not None:  # beta = lambda(tau+) . R df = (R^T lambda(tau+)) . df
+                fX, fZ, fY = item.jumps
+                beta += lam_X @ fX + (lam_Z * fZ).sum() + lam_Y @ fY
+            guard = item.guard
+            if not guard:
+                continue
+            if guard[0] == "distance":
+                flow_blocks[guard[1]].append((np.array([item.time]), beta * guard[2], guard[3]))
+            elif guard[0] == "induced":
+                carry = beta
+            elif guard[1] == "xi0":
+                lam_X[item.reset_X] -= beta * guard[2]
+            else:
+                lam_Z[item.reset_Z] -= beta * guard[2]
+        grad = np.zeros(self.P)
+        for j, (motion, sl) in enumerate(zip(s.motions, self.slices)):
+            if sl is None:
+                continue
+            blocks = self._blocks[j] + flow_blocks[j]
+            kept = [b for b in blocks if b[2] is not None]
+            fresh = [b for b in blocks if b[2] is None]
+            times = np.concatenate([b[0] for b in kept + fresh])
+            G = np.concatenate([b[1] for b in kept + fresh])
+            phases = [b[2] for b in kept]
+            if fresh:  # one solve for all the times whose phase was not kept
+                phases.append(motion.phase(np.concatenate([b[0] for b in fresh])))
+            phase = motion.join_phases(phases) if all(p is not None for p in phases) else None
+            grad[sl] = motion.dposition_weighted(times, G, exact=self.exact, phase=phase) + motion.penalty_gradient()
+        return grad
+
+
+def simulate_with_adjoint_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
+    """:func:`policies.ipa.simulate_with_gradient` with an :class:`AdjointIPAEstimator`."""
+    from models.simulate import simulate
+
+    result = simulate(mission, seed=seed, plot_samples=plot_samples,
+                      attach=[lambda system: AdjointIPAEstimator(system, exact)])
+    return result, result.attached[0]
