@@ -31,6 +31,7 @@ METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 
 ENGINES = ("event", "time")
 IPA_FORMS = ("exact", "thesis")
+SWEEPS = ("adjoint", "forward")  # policies.ipa.SWEEPS, without importing the IPA modules
 FAMILIES = ("ellipse", "fourier", "ellipses")
 AIMS = ("centroid", "farthest")
 ACTIVE_SETS = ("lemma", "exact")
@@ -92,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="add dJ/dTheta (IPA, thesis Section 4.3) to summary.json, per agent")
     ipa.add_argument("--ipa", choices=IPA_FORMS,
                      help="exact ds/dTheta (default) or the thesis's form (A.31), rho held fixed")
+    ipa.add_argument("--sweep", choices=SWEEPS,
+                     help="carry the derivatives backwards (adjoint, the default: the same gradient, "
+                     "cheaper) or forwards (X', Z', Y' along the path)")
     crh = sim.add_argument_group("MRCP controller (missions of kind mrcp only)")
     crh.add_argument("--policy", metavar="NAME",
                      help="controller by name: crh (default), the new CRH of thesis Section "
@@ -165,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "the best J, restart from the best with half the step; an improving one doubles it back")
     opt.add_argument("--ipa", choices=IPA_FORMS, default="exact",
                      help="exact ds/dTheta (default) or the thesis's form (A.31)")
+    opt.add_argument("--sweep", choices=SWEEPS, default="adjoint",
+                     help="the IPA estimator's direction: adjoint (default) or forward")
     opt.add_argument("--seed", type=_nonnegative_int, metavar="S",
                      help="base seed; iteration l uses S + l with random inflow (default: the "
                      "mission's seed, else 0)")
@@ -211,8 +217,9 @@ def _simulate(args: argparse.Namespace) -> int:
         if getattr(args, option) is not None:
             raise UsageError(f"--{option}: only applies to missions of kind mrcp")
     engine, dt = _engine(args, mission)
-    if args.ipa is not None and not args.gradient:
-        raise UsageError("--ipa: only applies with --gradient")
+    for option in ("ipa", "sweep"):
+        if getattr(args, option) is not None and not args.gradient:
+            raise UsageError(f"--{option}: only applies with --gradient")
     if args.gradient and engine != "event":
         raise UsageError("--gradient: needs the event engine (IPA follows the event sequence); "
                          "drop --engine time")
@@ -229,10 +236,12 @@ def _simulate(args: argparse.Namespace) -> int:
                 from policies.ipa import simulate_with_gradient
 
                 form = args.ipa or "exact"
+                sweep = args.sweep or "adjoint"
                 result, estimator = simulate_with_gradient(
-                    mission, seed=seed, exact=form == "exact", plot_samples=PLOT_SAMPLES)
+                    mission, seed=seed, exact=form == "exact", plot_samples=PLOT_SAMPLES, sweep=sweep)
                 result.summary["gradient"] = estimator.by_agent()
                 result.summary["ipa"] = form
+                result.summary["sweep"] = sweep
             else:
                 result = simulate(mission, engine=engine, dt=dt, seed=seed)
         except MissionError as exc:
@@ -247,7 +256,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     """``simulate`` for an MRCP mission: the controller named by ``--policy`` with its options;
     writes events.csv, summary.json and trajectories.png."""
-    if args.gradient or args.ipa is not None:
+    if args.gradient or args.ipa is not None or args.sweep is not None:
         raise UsageError("--gradient: applies to harvesting and collection missions, not mrcp")
     if args.engine != "event" or args.dt is not None:
         raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
@@ -392,7 +401,7 @@ def _optimize(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     with _staged(args.out) as tmp:
         options = dict(iterations=args.iterations, step=args.step, tol=args.tol, seed=seed, reject=args.reject,
-                       exact=args.ipa == "exact", progress=progress)
+                       exact=args.ipa == "exact", sweep=args.sweep, progress=progress)
         tried: list = []
         if search:
             try:

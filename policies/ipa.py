@@ -26,6 +26,8 @@ Theta, so ds/dTheta includes x_rho drho/dTheta (:meth:`models.motion.CurveMotion
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
 from des import quadrature
@@ -37,8 +39,13 @@ IDLING_LEVELS = 24  # at most this many graded levels for dJ3: 0.15^24 ~ 1e-20 o
 CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
 
 
-class IPAEstimator:
-    """Listener accumulating dJ/dTheta along one sample path of a harvesting system."""
+class PathGradient(ABC):
+    """What the IPA estimators share: Theta's layout over the agents (each agent flying an
+    ellipse, an ellipse sequence or a Fourier curve contributes its Theta_j), and the pieces of
+    dJ/dTheta that are the same whichever way the derivatives are carried: the modes' idling
+    meshes (dJ3), J4's parts, the close-pass grading of the flows' integrals, the flow jumps and
+    guard rates at events. Subclasses listen (``on_event``, the segments) and give ``gradient()``.
+    """
 
     def __init__(self, system: HarvestingSystem, exact: bool = True) -> None:
         self.system = system
@@ -53,35 +60,25 @@ class IPAEstimator:
             else:
                 self.slices.append(None)  # waypoints carry no parameters
         self.P = size
-        M, N = system.M, system.N
-        self.dX = np.zeros((M, size))
-        self.dZ = np.zeros((M, N, size))
-        self.dY = np.zeros((M, size))
-        self.integrals = np.zeros((4, size))  # int dJ1..dJ4 dt
         self.mode: Mode = system.mode()
-        self._last: tuple[float, np.ndarray] = (-1.0, np.zeros(size))  # (time, tau') of the last event
         if system.delivers:
             self._speeds = np.array([motion.speed for motion in system.motions])
         system.view.on_segment(self._segment)
 
+    @abstractmethod
+    def _segment(self, seg: Segment) -> None:
+        """Take in one integrated stretch of a mode."""
+
+    @abstractmethod
+    def on_event(self, event: Event, view: HarvestingView) -> None: ...
+
+    @abstractmethod
+    def gradient(self) -> np.ndarray:
+        """dJ/dTheta over the whole run (call after the run): (4.39) plus dJf of (4.21) and the
+        penalty of (4.76), the terms weighted as in the score (:func:`models.objective.weights`:
+        P4.2, P3.1 or P3.2)."""
+
     # ---------------------------------------------------------------- geometry
-    def ds(self, j: int, ts: np.ndarray) -> np.ndarray:
-        """ds_j/dTheta at times ts in the global parameter layout, shape (n, 2, P)."""
-        out = np.zeros((np.size(ts), 2, self.P))
-        sl = self.slices[j]
-        if sl is not None:
-            out[:, :, sl] = self.system.motions[j].dposition(ts, exact=self.exact)
-        return out
-
-    @staticmethod
-    def _distance_gradient(S: np.ndarray, D: np.ndarray, w: np.ndarray, dist: np.ndarray | None = None
-                           ) -> np.ndarray:
-        """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)
-        (``dist``: |S - w| if known)."""
-        rel = S - w
-        dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
-        return np.einsum("nk,nkp->np", rel / dist[:, None], D)
-
     def _idle(self, seg: Segment) -> list[int]:
         """The agents with parameters that are out of every range for the whole mode (dI_j is 0
         while in some range; the mode fixes who is in range, so the middle node tells: there
@@ -109,6 +106,138 @@ class IPAEstimator:
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
 
+    def _pass_grading(self, j: int, seg: Segment, w: np.ndarray, dist: np.ndarray) -> dict:
+        """How the running integral of grad d . s'_j towards w over the segment is refined
+        (:func:`des.quadrature.adaptive_panels`): cut at the path's kinks and, where agent j
+        passes w within CLOSE_PASS panels' flight (``dist`` at the nodes), graded towards the
+        closest approach, since grad d turns on the time scale delta / v there (delta the
+        closest distance)."""
+        motion, n = self.system.motions[j], seg.nodes.size
+        grading = {"cuts": motion.breakpoints(seg.start, seg.end)}
+        if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
+            k = int(np.argmin(dist))
+            t_close = motion.closest_time(w, seg.start if k == 0 else seg.nodes[k - 1],
+                                          seg.end if k == n - 1 else seg.nodes[k + 1])
+            delta = float(np.linalg.norm(motion.position(np.array([t_close]))[0] - w))
+            grading.update(point=t_close, width=delta / motion.speed, reach=CLOSE_PASS * QUAD_PANEL)
+        return grading
+
+    # ---------------------------------------------------------------- integrands
+    def _j4_parts(self, seg: Segment) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj at the
+        segment's nodes, with Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments
+        of the objective), taken apart for its derivative: sum_j Q_ij (M, n), Q_Bj (N, n; None
+        without a base) and d/ds_j of the integrand (N, n, 2), where grad_s sum_i alpha_i X_i
+        Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
+        s, obj = self.system, self.system.objective
+        n, Sj = seg.nodes.size, seg.S  # (N, n, 2)
+        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
+             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
+        aX = obj.alpha[:, None] * seg.X[:, :n]
+        c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
+        grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
+        QB = None
+        if obj.base_moments is not None:
+            QB = obj.base_moments.quadratic(Sj)  # (N, n)
+            grad_s += np.einsum("i,ijn->jn", obj.alpha, seg.Z[:, :, :n])[:, :, None] * obj.base_moments.gradient(Sj)
+        return Q, QB, grad_s
+
+    def _idling_weights(self, j: int, S: np.ndarray, weights: np.ndarray, d: np.ndarray, log_p: np.ndarray
+                        ) -> np.ndarray:
+        """G (n, 2) with G[n] . ds_j/dTheta summed over the nodes the quadrature sum of
+        dI_j/dTheta with the rule's ``weights`` at the nodes where agent j is at S, its distances
+        d (M + 1, n) to the disks and log P_j (n,) (:meth:`models.objective.Objective.disk_distances`),
+        for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P)
+        sum_k grad d_k . s' / d_k^+ while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
+        obj = self.system.objective
+        rel = S[None] - obj.disk_centers[:, None, :]  # (M + 1, n, 2)
+        dplus = d - obj.disk_radii[:, j, None]
+        idle = np.isfinite(log_p)  # (n,)
+        safe = np.where(dplus > 0.0, dplus, 1.0)
+        weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
+        pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
+        return weight[:, None] * pull
+
+    # ---------------------------------------------------------------- at events
+    def _flow_jumps(self, t: float, old: Mode, new: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f(tau-) - f(tau+) of (3.16) for X, Z, Y: nonzero only where the mode changed."""
+        targets, agents = old.changes(new)
+        fX0, fZ0, fY0 = self.system.flows(t, old, targets, agents)
+        fX1, fZ1, fY1 = self.system.flows(t, new, targets, agents)
+        return fX0 - fX1, fZ0 - fZ1, fY0 - fY1
+
+    def _queue_rate(self, event: Event) -> float:
+        """The time derivative of an emptying queue's guard: X_i' = sigma_i - what leaves it at
+        `xi0` (4.40), Z_ij' = what target i and agent j move at `zeta0` (4.60)."""
+        s, t, i, j = self.system, event.time, event.target, event.agent
+        if event.kind == "xi0":
+            return s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
+        return s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
+
+    def _direction(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+        """The unit vector from w to s_j(t) (grad_s |s_j - w|) and d|s_j - w|/dt at time t."""
+        motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
+        rel = motion.position(at)[0] - w
+        unit = rel / np.linalg.norm(rel)
+        return unit, float(unit @ motion.velocity(at)[0])
+
+    # ---------------------------------------------------------------- result
+    def by_agent(self) -> list[dict | None]:
+        """The gradient shaped like each agent's ``motion`` table in the mission file."""
+        g = self.gradient()
+        out: list[dict | None] = []
+        for j, sl in enumerate(self.slices):
+            if sl is None:
+                out.append(None)
+                continue
+            gj = g[sl].tolist()
+            names = self.system.motions[j].parameters
+            if names[0] == "A":  # ellipse (4.70)
+                out.append({"center": gj[0:2], "axes": gj[2:4], "orientation": gj[4]})
+            elif names[0].startswith("ellipses["):  # a sequence of ellipses, 5 entries each
+                out.append({"ellipses": [{"center": gj[k:k + 2], "axes": gj[k + 2:k + 4], "orientation": gj[k + 4]}
+                                         for k in range(0, len(gj), 5)]})
+            else:  # Fourier (4.74): a, b, phase_x, phase_y
+                na = sum(1 for name in names if name.startswith("a["))
+                nb = sum(1 for name in names if name.startswith("b["))
+                out.append({
+                    "a": gj[:na], "b": gj[na : na + nb],
+                    "phase_x": gj[na + nb : 2 * na + nb], "phase_y": gj[2 * na + nb :],
+                })
+        return out
+
+
+class IPAEstimator(PathGradient):
+    """Listener accumulating dJ/dTheta along one sample path of a harvesting system: X', Z',
+    Y' carried forward (P columns each) as the module docstring says."""
+
+    def __init__(self, system: HarvestingSystem, exact: bool = True) -> None:
+        super().__init__(system, exact)
+        M, N, size = system.M, system.N, self.P
+        self.dX = np.zeros((M, size))
+        self.dZ = np.zeros((M, N, size))
+        self.dY = np.zeros((M, size))
+        self.integrals = np.zeros((4, size))  # int dJ1..dJ4 dt
+        self._last: tuple[float, np.ndarray] = (-1.0, np.zeros(size))  # (time, tau') of the last event
+
+    # ---------------------------------------------------------------- geometry
+    def ds(self, j: int, ts: np.ndarray) -> np.ndarray:
+        """ds_j/dTheta at times ts in the global parameter layout, shape (n, 2, P)."""
+        out = np.zeros((np.size(ts), 2, self.P))
+        sl = self.slices[j]
+        if sl is not None:
+            out[:, :, sl] = self.system.motions[j].dposition(ts, exact=self.exact)
+        return out
+
+    @staticmethod
+    def _distance_gradient(S: np.ndarray, D: np.ndarray, w: np.ndarray, dist: np.ndarray | None = None
+                           ) -> np.ndarray:
+        """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)
+        (``dist``: |S - w| if known)."""
+        rel = S - w
+        dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
+        return np.einsum("nk,nkp->np", rel / dist[:, None], D)
+
     def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
         segment's nodes, then for the ``idle`` agents at the dJ3 nodes t3 (None for the others).
@@ -126,31 +255,10 @@ class IPAEstimator:
             for j in idle:
                 S3[j], D3[j] = S[j], D[j]
             return S, D, S3, D3
-        idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
-        shared = nodes[idx] == t3
         for j in idle:
-            both = np.concatenate((S[j], D[j].reshape(nodes.size, -1)), axis=1)
-            at = np.empty((t3.size, both.shape[1]))
-            at[shared] = both[idx[shared]]
-            at[~shared] = quadrature.interpolate(both, seg.start, seg.end, QUAD_PANEL, t3[~shared])
+            at = _on_finer_mesh(seg, np.concatenate((S[j], D[j].reshape(nodes.size, -1)), axis=1), t3)
             S3[j], D3[j] = at[:, :2], at[:, 2:].reshape(t3.size, 2, self.P)
         return S, D, S3, D3
-
-    def _pass_grading(self, j: int, seg: Segment, w: np.ndarray, dist: np.ndarray) -> dict:
-        """How the running integral of grad d . s'_j towards w over the segment is refined
-        (:func:`des.quadrature.adaptive_panels`): cut at the path's kinks and, where agent j
-        passes w within CLOSE_PASS panels' flight (``dist`` at the nodes), graded towards the
-        closest approach, since grad d turns on the time scale delta / v there (delta the
-        closest distance)."""
-        motion, n = self.system.motions[j], seg.nodes.size
-        grading = {"cuts": motion.breakpoints(seg.start, seg.end)}
-        if dist.min() <= CLOSE_PASS * motion.speed * QUAD_PANEL:
-            k = int(np.argmin(dist))
-            t_close = motion.closest_time(w, seg.start if k == 0 else seg.nodes[k - 1],
-                                          seg.end if k == n - 1 else seg.nodes[k + 1])
-            delta = float(np.linalg.norm(motion.position(np.array([t_close]))[0] - w))
-            grading.update(point=t_close, width=delta / motion.speed, reach=CLOSE_PASS * QUAD_PANEL)
-        return grading
 
     # ---------------------------------------------------------------- between events
     def _segment(self, seg: Segment) -> None:
@@ -241,41 +349,6 @@ class IPAEstimator:
         out[3] = g4
         return out / np.array([nz.M_X, nz.M_X, 1.0, nz.M_R])[:, None]
 
-    def _j4_parts(self, seg: Segment) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-        """J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj at the
-        segment's nodes, with Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments
-        of the objective), taken apart for its derivative: sum_j Q_ij (M, n), Q_Bj (N, n; None
-        without a base) and d/ds_j of the integrand (N, n, 2), where grad_s sum_i alpha_i X_i
-        Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
-        s, obj = self.system, self.system.objective
-        n, Sj = seg.nodes.size, seg.S  # (N, n, 2)
-        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
-             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
-        aX = obj.alpha[:, None] * seg.X[:, :n]
-        c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
-        grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
-        QB = None
-        if obj.base_moments is not None:
-            QB = obj.base_moments.quadratic(Sj)  # (N, n)
-            grad_s += np.einsum("i,ijn->jn", obj.alpha, seg.Z[:, :, :n])[:, :, None] * obj.base_moments.gradient(Sj)
-        return Q, QB, grad_s
-
-    def _idling_weights(self, j: int, S: np.ndarray, weights: np.ndarray, d: np.ndarray, log_p: np.ndarray
-                        ) -> np.ndarray:
-        """G (n, 2) with G[n] . ds_j/dTheta summed over the nodes the quadrature sum of
-        dI_j/dTheta with the rule's ``weights`` at the nodes where agent j is at S, its distances
-        d (M + 1, n) to the disks and log P_j (n,) (:meth:`models.objective.Objective.disk_distances`),
-        for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P)
-        sum_k grad d_k . s' / d_k^+ while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
-        obj = self.system.objective
-        rel = S[None] - obj.disk_centers[:, None, :]  # (M + 1, n, 2)
-        dplus = d - obj.disk_radii[:, j, None]
-        idle = np.isfinite(log_p)  # (n,)
-        safe = np.where(dplus > 0.0, dplus, 1.0)
-        weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
-        pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
-        return weight[:, None] * pull
-
     # ---------------------------------------------------------------- at events
     def on_event(self, event: Event, view: HarvestingView) -> None:
         s, t = self.system, event.time
@@ -292,21 +365,6 @@ class IPAEstimator:
             self.dZ[event.target, event.agent] = 0.0
         self.mode = new
         self._last = (t, tau)
-
-    def _flow_jumps(self, t: float, old: Mode, new: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """f(tau-) - f(tau+) of (3.16) for X, Z, Y: nonzero only where the mode changed."""
-        targets, agents = old.changes(new)
-        fX0, fZ0, fY0 = self.system.flows(t, old, targets, agents)
-        fX1, fZ1, fY1 = self.system.flows(t, new, targets, agents)
-        return fX0 - fX1, fZ0 - fZ1, fY0 - fY1
-
-    def _queue_rate(self, event: Event) -> float:
-        """The time derivative of an emptying queue's guard: X_i' = sigma_i - what leaves it at
-        `xi0` (4.40), Z_ij' = what target i and agent j move at `zeta0` (4.60)."""
-        s, t, i, j = self.system, event.time, event.target, event.agent
-        if event.kind == "xi0":
-            return s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
-        return s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
 
     def _tau_prime(self, event: Event) -> np.ndarray:
         """d tau_k / dTheta by (3.18) for the event's guard."""
@@ -338,13 +396,6 @@ class IPAEstimator:
         unit, d_t = self._direction(j, w, t)
         return unit @ self.ds(j, np.array([t]))[0], d_t
 
-    def _direction(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
-        """The unit vector from w to s_j(t) (grad_s |s_j - w|) and d|s_j - w|/dt at time t."""
-        motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
-        rel = motion.position(at)[0] - w
-        unit = rel / np.linalg.norm(rel)
-        return unit, float(unit @ motion.velocity(at)[0])
-
     # ---------------------------------------------------------------- result
     def gradient(self) -> np.ndarray:
         """dJ/dTheta over the whole run (call after the run): (4.39) plus dJf of (4.21), the
@@ -359,29 +410,16 @@ class IPAEstimator:
                 grad[sl] += motion.penalty_gradient()  # the penalty of (4.76), 0 but for ellipses
         return grad
 
-    def by_agent(self) -> list[dict | None]:
-        """The gradient shaped like each agent's ``motion`` table in the mission file."""
-        g = self.gradient()
-        out: list[dict | None] = []
-        for j, sl in enumerate(self.slices):
-            if sl is None:
-                out.append(None)
-                continue
-            gj = g[sl].tolist()
-            names = self.system.motions[j].parameters
-            if names[0] == "A":  # ellipse (4.70)
-                out.append({"center": gj[0:2], "axes": gj[2:4], "orientation": gj[4]})
-            elif names[0].startswith("ellipses["):  # a sequence of ellipses, 5 entries each
-                out.append({"ellipses": [{"center": gj[k:k + 2], "axes": gj[k + 2:k + 4], "orientation": gj[k + 4]}
-                                         for k in range(0, len(gj), 5)]})
-            else:  # Fourier (4.74): a, b, phase_x, phase_y
-                na = sum(1 for name in names if name.startswith("a["))
-                nb = sum(1 for name in names if name.startswith("b["))
-                out.append({
-                    "a": gj[:na], "b": gj[na : na + nb],
-                    "phase_x": gj[na + nb : 2 * na + nb], "phase_y": gj[2 * na + nb :],
-                })
-        return out
+def _on_finer_mesh(seg: Segment, values: np.ndarray, t3: np.ndarray) -> np.ndarray:
+    """Values (n, k) at the segment's nodes, at the times t3 of a mesh graded deeper
+    (:meth:`IPAEstimator._paths`): kept where t3 is a node, else interpolated on its panel."""
+    nodes = seg.nodes
+    idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
+    shared = nodes[idx] == t3
+    at = np.empty((t3.size, values.shape[1]))
+    at[shared] = values[idx[shared]]
+    at[~shared] = quadrature.interpolate(values, seg.start, seg.end, QUAD_PANEL, t3[~shared])
+    return at
 
 
 def _contract(G: np.ndarray, D: np.ndarray) -> np.ndarray:
@@ -389,8 +427,20 @@ def _contract(G: np.ndarray, D: np.ndarray) -> np.ndarray:
     return G.ravel() @ D.reshape(-1, D.shape[-1])
 
 
-def simulate_with_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
-    """Run ``mission`` on the event engine with an :class:`IPAEstimator` attached; returns the
-    :class:`models.simulate.RunResult` and the estimator (``.gradient()``, ``.by_agent()``)."""
-    result = simulate(mission, seed=seed, plot_samples=plot_samples, attach=[lambda system: IPAEstimator(system, exact)])
+SWEEPS = ("adjoint", "forward")
+"""How the estimator carries the derivatives: backwards (:mod:`policies.ipa_adjoint`, the
+default: the same gradient at a cost independent of P) or forwards (:class:`IPAEstimator`)."""
+
+
+def simulate_with_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0,
+                           sweep: str = "adjoint"):
+    """Run ``mission`` on the event engine with an IPA estimator attached (``sweep``: one of
+    :data:`SWEEPS`); returns the :class:`models.simulate.RunResult` and the estimator
+    (``.gradient()``, ``.by_agent()``)."""
+    from policies.ipa_adjoint import AdjointIPAEstimator  # it builds on this module
+
+    if sweep not in SWEEPS:
+        raise ValueError(f"sweep: must be one of {', '.join(SWEEPS)}, got {sweep!r}")
+    estimator = AdjointIPAEstimator if sweep == "adjoint" else IPAEstimator
+    result = simulate(mission, seed=seed, plot_samples=plot_samples, attach=[lambda system: estimator(system, exact)])
     return result, result.attached[0]

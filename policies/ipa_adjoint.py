@@ -39,7 +39,7 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingView, Segment
-from policies.ipa import IPAEstimator
+from policies.ipa import PathGradient, _on_finer_mesh
 
 
 @dataclass
@@ -79,9 +79,9 @@ class _Jump:
     guard: tuple  # ("distance", j, G per unit beta, phase) | ("state", "X"|"Z", index, 1/rate) | ("induced",) | ()
 
 
-class AdjointIPAEstimator(IPAEstimator):
-    """:class:`policies.ipa.IPAEstimator`'s gradient by a backward sweep (module docstring).
-    Same interface (``gradient()``, ``by_agent()``); it does not keep X', Z', Y'."""
+class AdjointIPAEstimator(PathGradient):
+    """:class:`policies.ipa.IPAEstimator`'s gradient by a backward sweep (module docstring):
+    the same ``gradient()`` and ``by_agent()``, but no X', Z', Y' along the way."""
 
     def __init__(self, system, exact: bool = True) -> None:
         super().__init__(system, exact)
@@ -142,10 +142,10 @@ class AdjointIPAEstimator(IPAEstimator):
                 for j in idle:
                     G3 = self._idling_weights(j, seg.S[j], w, seg.disks[0][:, j], seg.disks[1][j])
                     self._add(j, seg.nodes, c3 * G3, phases[j])
-            else:  # graded deeper: positions there interpolated from the nodes, as the forward run does
+            else:  # graded deeper: positions there from the nodes', as the forward run takes them
                 t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
                 for j in idle:
-                    S3 = quadrature.interpolate(seg.S[j], seg.start, seg.end, QUAD_PANEL, t3)
+                    S3 = _on_finer_mesh(seg, seg.S[j], t3)
                     d, log_p = obj.disk_distances(S3[None])
                     self._add(j, t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0]), None)
         self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end))
@@ -252,11 +252,3 @@ class AdjointIPAEstimator(IPAEstimator):
             grad[sl] = motion.dposition_weighted(times, G, exact=self.exact, phase=phase) + motion.penalty_gradient()
         return grad
 
-
-def simulate_with_adjoint_gradient(mission, *, seed: int | None = None, exact: bool = True, plot_samples: int = 0):
-    """:func:`policies.ipa.simulate_with_gradient` with an :class:`AdjointIPAEstimator`."""
-    from models.simulate import simulate
-
-    result = simulate(mission, seed=seed, plot_samples=plot_samples,
-                      attach=[lambda system: AdjointIPAEstimator(system, exact)])
-    return result, result.attached[0]

@@ -130,6 +130,7 @@ def optimize(
     window: int = 10,
     seed: int | None = None,
     exact: bool = True,
+    sweep: str = "adjoint",
     min_axis: float = 1e-2,
     max_backtracks: int = 30,
     reject: bool = False,
@@ -140,8 +141,9 @@ def optimize(
     iteration count at which the step has halved, ``seed`` the base seed (default: the
     mission's, else 0), ``reject`` returns to the best iterate with half the step after an
     iterate that did not improve J, and doubles it back after one that did (deterministic
-    inflow only). ``progress`` is called with
-    each history row as it is recorded.
+    inflow only). ``exact`` and ``sweep`` choose the IPA estimator's form and direction
+    (:func:`policies.ipa.simulate_with_gradient`). ``progress`` is called with each history
+    row as it is recorded.
     Raises ValueError if no agent flies a curve or a parameter is out of range."""
     if iterations < 1:
         raise ValueError(f"iterations: must be >= 1, got {iterations}")
@@ -162,7 +164,7 @@ def optimize(
     scale = 1.0
     for l in range(iterations):
         run_seed = base_seed + l if stochastic else base_seed
-        result, estimator = simulate_with_gradient(current, seed=run_seed, exact=exact)
+        result, estimator = simulate_with_gradient(current, seed=run_seed, exact=exact, sweep=sweep)
         grad = estimator.gradient()
         s = result.summary
         norm = float(np.linalg.norm(grad))

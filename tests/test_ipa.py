@@ -1,7 +1,9 @@
 """IPA gradient against central finite differences of the same sample path (Section 4.3).
 
 Independent evidence: the finite differences re-simulate the perturbed missions from scratch
-(new event times, new modes), the IPA estimator never does.
+(new event times, new modes), the IPA estimator never does. The two sweeps (adjoint, the
+default, and forward) are two computations of one derivative: each is checked against the
+finite differences, and against the other.
 """
 
 from __future__ import annotations
@@ -98,11 +100,14 @@ def _finite_differences(mission) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def gradients():
+    """Per pair: mission, run, the adjoint sweep's exact and thesis-form gradients, finite
+    differences, then the forward sweep's exact and thesis-form gradients."""
     rows = []
     for mission in _pairs():
         result, exact = simulate_with_gradient(mission)
         _, thesis = simulate_with_gradient(mission, exact=False)
-        rows.append((mission, result, exact.gradient(), thesis.gradient(), _finite_differences(mission)))
+        forward = [simulate_with_gradient(mission, exact=e, sweep="forward")[1].gradient() for e in (True, False)]
+        rows.append((mission, result, exact.gradient(), thesis.gradient(), _finite_differences(mission), *forward))
     return rows
 
 
@@ -117,17 +122,25 @@ def test_pairs_have_events_and_both_families(gradients):
     assert all(r.summary["event_counts"]["delta0"] > 0 for _, r, *_ in gradients)
 
 
-def test_ipa_equals_finite_differences(gradients):
-    errors = np.concatenate([_relative(g, fd) for _, _, g, _, fd in gradients])
+@pytest.mark.parametrize("sweep", ["adjoint", "forward"])
+def test_ipa_equals_finite_differences(gradients, sweep):
+    errors = np.concatenate([_relative(row[2] if sweep == "adjoint" else row[5], row[4]) for row in gradients])
     share = float(np.mean(errors <= 1e-3))
     assert share >= 0.95, f"only {share:.1%} of {errors.size} coordinates within 1e-3"
+
+
+def test_the_adjoint_and_forward_sweeps_agree_to_rounding(gradients):
+    # the same linear functional of ds/dTheta, summed in another order (policies/ipa_adjoint.py)
+    for _, _, exact, thesis, _, f_exact, f_thesis in gradients:
+        for adjoint, forward in ((exact, f_exact), (thesis, f_thesis)):
+            assert np.abs(adjoint - forward).max() <= 1e-12 * np.abs(forward).max()
 
 
 def test_thesis_form_misses_the_phase_sensitivity(gradients):
     # (A.31) holds rho fixed: exact for translations, wrong for shape parameters that change
     # the arc length; it must be measurably worse than the exact form on the same pairs
-    exact = np.concatenate([_relative(g, fd) for _, _, g, _, fd in gradients])
-    thesis = np.concatenate([_relative(t, fd) for _, _, _, t, fd in gradients])
+    exact = np.concatenate([_relative(g, fd) for _, _, g, _, fd, *_ in gradients])
+    thesis = np.concatenate([_relative(t, fd) for _, _, _, t, fd, *_ in gradients])
     assert np.median(thesis) > 100 * np.median(exact)
     assert np.mean(thesis <= 1e-3) < 0.95
 
@@ -141,7 +154,7 @@ def test_modes_in_stretches_change_neither_j_nor_the_gradient(gradients, monkeyp
 
     monkeypatch.setattr(models.harvesting, "MAX_SEGMENT", 1.3)
     exact = 0
-    for mission, result, gradient, _, _ in gradients[:6]:
+    for mission, result, gradient, *_ in gradients[:6]:
         cut, ipa = simulate_with_gradient(mission)
         assert cut.summary["J"] == pytest.approx(result.summary["J"], rel=1e-6)
         error = np.abs(ipa.gradient() - gradient).max() / np.abs(gradient).max()
@@ -159,10 +172,11 @@ def test_gradient_is_zero_without_events():
         "targets": [{"position": [9, 9], "range": 0.3, "collect_rate": 5.0, "arrival": {"kind": "constant", "rate": 0.5}}],
         "agents": [{"deliver_rate": 5.0, "motion": {"kind": "fourier", "frequency": [1, 1], "a": [1.0], "b": [1.0],
                                                      "phase_x": [0.0], "phase_y": [1.5707963267948966]}}]})
-    result, est = simulate_with_gradient(mission)
+    result, est = simulate_with_gradient(mission, sweep="forward")
     assert {e for e in result.events.kind} <= {"base+", "base0", "xi+"}
     assert np.all(est.integrals[0] == 0.0) and np.all(est.integrals[1] == 0.0)
     assert np.abs(est.gradient()).max() > 0.0
+    assert np.array_equal(simulate_with_gradient(mission)[1].gradient() != 0.0, est.gradient() != 0.0)
 
 
 @pytest.mark.parametrize("shape", [

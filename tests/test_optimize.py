@@ -86,11 +86,14 @@ def test_optimizer_decreases_J_with_one_row_per_iteration(family):
     assert J.summary["J"] == result.J_best
 
 
-def test_a_non_finite_gradient_stops_the_descent_under_its_own_name(monkeypatch):
+@pytest.mark.parametrize("sweep", ["adjoint", "forward"])
+def test_a_non_finite_gradient_stops_the_descent_under_its_own_name(monkeypatch, sweep):
     # a numerical failure of the estimator must not read as a stationary point ("zero gradient")
     from policies.ipa import IPAEstimator
-    monkeypatch.setattr(IPAEstimator, "gradient", lambda self: np.full(self.P, np.nan))
-    result = optimize(starting_mission(small(), "ellipse"), iterations=5)
+    from policies.ipa_adjoint import AdjointIPAEstimator
+    estimator = AdjointIPAEstimator if sweep == "adjoint" else IPAEstimator
+    monkeypatch.setattr(estimator, "gradient", lambda self: np.full(self.P, np.nan))
+    result = optimize(starting_mission(small(), "ellipse"), iterations=5, sweep=sweep)
     assert result.stopped == "non-finite gradient" and len(result.history) == 1
 
 
@@ -250,13 +253,13 @@ deliver_rate = 100.0
 motion = { kind = "ellipse", center = [6.5, 6.0], axes = [1.8, 0.6], orientation = 0.6 }
 """
     path.write_text(text)
-    for form in ("exact", "thesis"):
-        out = tmp_path / form
-        assert main(["simulate", str(path), "--gradient", "--ipa", form, "--out", str(out)]) == 0
+    for form, sweep in (("exact", "adjoint"), ("thesis", "adjoint"), ("exact", "forward")):
+        out = tmp_path / f"{form}-{sweep}"
+        assert main(["simulate", str(path), "--gradient", "--ipa", form, "--sweep", sweep, "--out", str(out)]) == 0
         summary = json.loads((out / "summary.json").read_text())
         mission = load_mission(path)
         result, estimator = simulate_with_gradient(mission, seed=3, exact=form == "exact",
-                                                   plot_samples=1000)
+                                                   plot_samples=1000, sweep=sweep)
         assert summary["J"] == result.summary["J"]
         gradient = summary["gradient"]
         assert gradient == estimator.by_agent()
@@ -268,13 +271,20 @@ motion = { kind = "ellipse", center = [6.5, 6.0], axes = [1.8, 0.6], orientation
         flat = [*gradient[0]["a"], *gradient[0]["b"], *gradient[0]["phase_x"], *gradient[0]["phase_y"],
                 *gradient[2]["center"], *gradient[2]["axes"], gradient[2]["orientation"]]
         assert np.allclose(flat, estimator.gradient(), rtol=0, atol=0)
-        assert summary["ipa"] == form
+        assert summary["ipa"] == form and summary["sweep"] == sweep
     assert theta_of(mission).size == 9
+
+
+def test_the_cli_offers_the_estimators_sweeps():
+    from analysis import cli
+    from policies import ipa
+    assert cli.SWEEPS == ipa.SWEEPS  # the CLI names them without importing the estimators
 
 
 @pytest.mark.parametrize("args, field", [
     (["--gradient", "--engine", "time", "--dt", "0.01"], "--gradient"),
     (["--ipa", "thesis"], "--ipa"),
+    (["--sweep", "forward"], "--sweep"),
 ])
 def test_simulate_gradient_bad_combinations(tmp_path, capsys, args, field):
     path = tmp_path / "small.toml"
