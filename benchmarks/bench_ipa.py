@@ -1,5 +1,6 @@
-"""Cost of one IPA gradient against one plain simulation and against central finite
-differences, measured side by side in one run, on a mission whose agents fly curves.
+"""Cost of one IPA gradient (both sweeps: adjoint, the default, and forward) against one plain
+simulation and against central finite differences, measured side by side in one run, on a
+mission whose agents fly curves.
 
     python benchmarks/bench_ipa.py [--repeats 5] [--case-iii ellipse|fourier] [--clock wall|cpu] [--no-fd]
 
@@ -23,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from models.mission import load_mission, validate  # noqa: E402
 from models.simulate import simulate  # noqa: E402
 from models.spec import EllipseSpec, FourierSpec  # noqa: E402
-from policies.ipa import simulate_with_gradient  # noqa: E402
+from policies.ipa import SWEEPS, simulate_with_gradient  # noqa: E402
 from policies.trajectories import theta_of, with_theta  # noqa: E402
 
 
@@ -56,12 +57,15 @@ def main(argv=None) -> int:
     else:
         mission = curve_mission()
     theta = theta_of(mission)
-    simulate_with_gradient(mission)  # warm caches and imports
-    plain, ipa, fd = [], [], []
+    for sweep in SWEEPS:
+        simulate_with_gradient(mission, sweep=sweep)  # warm caches and imports
+    plain, ipa, forward, fd = [], [], [], []
     for _ in range(args.repeats):
         t0 = clock()
         simulate(mission, plot_samples=0)
         t1 = clock()
+        simulate_with_gradient(mission, sweep="forward")
+        t_forward = clock()
         simulate_with_gradient(mission)
         t2 = clock()
         if not args.no_fd:
@@ -72,19 +76,21 @@ def main(argv=None) -> int:
                     simulate(with_theta(mission, th), plot_samples=0)
         t3 = clock()
         plain.append(t1 - t0)
-        ipa.append(t2 - t1)
+        forward.append(t_forward - t1)
+        ipa.append(t2 - t_forward)
         fd.append(t3 - t2)
-    p, g = statistics.median(plain), statistics.median(ipa)
-    # ratios of the runs made back to back, then their median: steadier than a ratio of
-    # medians on a shared machine whose speed drifts between repeats
-    ratio = statistics.median(b / a for a, b in zip(plain, ipa))
+    p = statistics.median(plain)
     print(f"Theta has {theta.size} entries; medians over {args.repeats} runs ({args.clock} clock; "
           "ratios: of each repeat's runs)")
     print(f"plain simulation:            {p:.4f} s")
-    print(f"simulation + IPA gradient:   {g:.4f} s  ({ratio:.2f}x a plain simulation)")
+    for label, runs in (("adjoint", ipa), ("forward", forward)):
+        # ratios of the runs made back to back, then their median: steadier than a ratio of
+        # medians on a shared machine whose speed drifts between repeats
+        ratio = statistics.median(b / a for a, b in zip(plain, runs))
+        print(f"+ IPA gradient, {label:8s}     {statistics.median(runs):.4f} s  ({ratio:.2f}x a plain simulation)")
     if not args.no_fd:
         f, fd_ratio = statistics.median(fd), statistics.median(c / b for b, c in zip(ipa, fd))
-        print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the IPA run)")
+        print(f"central finite differences:  {f:.4f} s  ({fd_ratio:.1f}x the adjoint IPA run)")
     return 0
 
 

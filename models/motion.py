@@ -330,6 +330,12 @@ class CurveShape(ABC):
         may share their trigonometric terms)."""
         return self.tangent(rho), self.point_gradient(rho)
 
+    def tangent_and_weighted_point_gradient(self, rho: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tangent` at rho (n,) and sum_n G[n] . dx/dTheta(rho_n) for G (n, 2), shape (P,)
+        (a shape may contract without forming dx/dTheta)."""
+        tangent, grad = self.tangent_and_point_gradient(rho)
+        return tangent, G.ravel() @ grad.reshape(G.size, -1)
+
 
 class Ellipse(CurveShape):
     """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
@@ -384,6 +390,15 @@ class Ellipse(CurveShape):
         rho = np.asarray(rho, float)
         c, s = np.cos(rho), np.sin(rho)
         return self._tangent_from(c, s), self._local_gradient(c, s, None)
+
+    def tangent_and_weighted_point_gradient(self, rho, G):
+        c, s = np.cos(rho), np.sin(rho)
+        (r00, r01), (r10, r11) = self.R
+        Gx, Gy = G[:, 0], G[:, 1]
+        lx, ly = self.a * c, self.b * s  # the columns of _local_gradient, each met with G
+        return self._tangent_from(c, s), np.array([
+            Gx.sum(), Gy.sum(), (r00 * Gx + r10 * Gy) @ c, (r01 * Gx + r11 * Gy) @ s,
+            (r00 * Gy - r10 * Gx) @ lx - (r00 * Gx + r10 * Gy) @ ly])
 
     def tangent_gradient(self, rho):
         rho = np.asarray(rho, float)
@@ -510,6 +525,15 @@ class FourierCurve(CurveShape):
         sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
         return self._tangent_from(cx, cy), self._gradient_from(sx, cx, sy, cy, tangent=False)
 
+    def tangent_and_weighted_point_gradient(self, rho, G):
+        ax, ay = self._args(rho)
+        sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
+        Gx, Gy = G[:, 0], G[:, 1]
+        gx, gy = Gx.sum(), Gy.sum()  # the anchor's a_0, b_0 (4.75) move with the phases' sines
+        return self._tangent_from(cx, cy), np.concatenate((
+            Gx @ sx - gx * np.sin(self.phx), Gy @ sy - gy * np.sin(self.phy),
+            self.a * (Gx @ cx - gx * np.cos(self.phx)), self.b * (Gy @ cy - gy * np.cos(self.phy))))
+
 
 def _hermite_start(s, S0, S1, e0, e1, v0, v1):
     """The phase solve's start: the cubic Hermite interpolant of the inverse rho(S) on the cell
@@ -607,13 +631,12 @@ class CurveMotion(Motion):
         dS/dTheta table (:meth:`des.quadrature.CellTable.weighted_sum`)."""
         t = np.atleast_1d(np.asarray(t, float))
         rho, located = self._phase(t) if phase is None else phase
+        tangent, moved = self.shape.tangent_and_weighted_point_gradient(rho, G)
         if not exact:
-            return G.ravel() @ self.shape.point_gradient(rho).reshape(2 * t.size, -1)
-        tangent, grad = self.shape.tangent_and_point_gradient(rho)
+            return moved
         c = (G[:, 0] * tangent[:, 0] + G[:, 1] * tangent[:, 1]) / np.hypot(tangent[:, 0], tangent[:, 1])
         lap = np.floor(self.speed * t / self.length)
-        return (G.ravel() @ grad.reshape(2 * t.size, -1) - (c @ lap) * self.length_gradient
-                - self._arc_gradient.weighted_sum(located, c))
+        return moved - (c @ lap) * self.length_gradient - self._arc_gradient.weighted_sum(located, c)
 
     def _arc_to(self, rho: np.ndarray) -> np.ndarray:
         """Arc length from 0 to rho in [0, period]."""

@@ -53,19 +53,22 @@ class _Flow:
     ends: tuple[np.ndarray, np.ndarray, np.ndarray]  # +1/-1 on lambda_X (M,), lambda_Z (M, N), lambda_Y (M,)
     omega: np.ndarray  # (n,) weights on the increment at the nodes
     edges: np.ndarray
-    times: np.ndarray  # (panels * order,)
+    times: np.ndarray | None  # (panels * order,) of refined panels; None: the mode's nodes
     unit: np.ndarray  # (panels * order, 2): grad d at those times
-    phase: object
 
 
 @dataclass
 class _Mode:
-    """What a mode contributes to lambda at its start, and its flows."""
+    """What a mode contributes to lambda at its start, its flows, and the weights on ds/dTheta
+    at its nodes known from the start (dJ3, dJ4), per agent, with the nodes' phases: the
+    sweep adds the flows' weights there where their panels are the rule's own."""
 
     lam: tuple[np.ndarray, np.ndarray, np.ndarray]  # added to lambda_X, lambda_Z, lambda_Y
     flows: list[_Flow]
     nodes: np.ndarray
     end: float
+    at_nodes: dict[int, np.ndarray]  # agent -> G (n, 2)
+    phases: dict[int, object]
 
 
 @dataclass
@@ -91,12 +94,8 @@ class AdjointIPAEstimator(PathGradient):
         self._c = obj.weights / (T * np.array([nz.M_X, nz.M_X, nz.M_I, nz.M_R]))
         self._c_final = obj.final_weight / (T * nz.M_X) if system.delivers else 0.0
         self._tape: list[_Mode | _Jump] = []
-        self._blocks: list[list[tuple[np.ndarray, np.ndarray, object]]] = [[] for _ in range(system.N)]
+        self._deeper: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(system.N)]  # dJ3's finer meshes
         self._last_time = -1.0
-
-    def _add(self, j: int, times: np.ndarray, G: np.ndarray, phase: object) -> None:
-        """Weights G (n, 2) on ds_j/dTheta at ``times``."""
-        self._blocks[j].append((times, G, phase))
 
     # ---------------------------------------------------------------- recording
     def _segment(self, seg: Segment) -> None:
@@ -109,10 +108,9 @@ class AdjointIPAEstimator(PathGradient):
         a, w = obj.alpha, seg.weights
         c1, c2, c3, c4 = self._c
         Q, QB, grad_s = self._j4_parts(seg)
-        phases = [None if sl is None else s.motions[j].phase(seg.nodes) for j, sl in enumerate(self.slices)]
-        for j, sl in enumerate(self.slices):
-            if sl is not None:
-                self._add(j, seg.nodes, (c4 * w)[:, None] * grad_s[j], phases[j])
+        agents = [j for j, sl in enumerate(self.slices) if sl is not None]
+        at_nodes = {j: (c4 * w)[:, None] * grad_s[j] for j in agents}
+        phases = {j: s.motions[j].phase(seg.nodes) for j in agents}
         lam_X = c1 * w.sum() * a + c4 * a * (Q @ w)
         lam_Y = c2 * w.sum() * a if s.delivers else np.zeros(M)
         lam_Z = c4 * np.outer(a, QB @ w) if QB is not None else np.zeros((M, N))
@@ -140,15 +138,14 @@ class AdjointIPAEstimator(PathGradient):
             levels = self._idling_levels(seg, idle)
             if levels == (quadrature.GRADING_LEVELS,) * 2:
                 for j in idle:
-                    G3 = self._idling_weights(j, seg.S[j], w, seg.disks[0][:, j], seg.disks[1][j])
-                    self._add(j, seg.nodes, c3 * G3, phases[j])
+                    at_nodes[j] += c3 * self._idling_weights(j, seg.S[j], w, seg.disks[0][:, j], seg.disks[1][j])
             else:  # graded deeper: positions there from the nodes', as the forward run takes them
                 t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
                 for j in idle:
                     S3 = _on_finer_mesh(seg, seg.S[j], t3)
                     d, log_p = obj.disk_distances(S3[None])
-                    self._add(j, t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0]), None)
-        self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end))
+                    self._deeper[j].append((t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0])))
+        self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end, at_nodes, phases))
 
     def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float, ends, omega: np.ndarray) -> _Flow:
         """The panels on which grad d . s'_j towards ``target`` is resolved over the segment,
@@ -166,12 +163,11 @@ class AdjointIPAEstimator(PathGradient):
         edges, vals, refined = quadrature.adaptive_panels(
             values, direction, seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, target, dist))
         x, _ = quadrature._reference(quadrature.ORDER)
+        times = None  # the rule's own panels: the nodes
         if refined:  # new times: their phase is solved with the others' at the end
             half = 0.5 * np.diff(edges)
-            times, phase = ((edges[:-1] + half)[:, None] + half[:, None] * x).ravel(), None
-        else:
-            times, phase = seg.nodes, motion.phase(seg.nodes)
-        return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2], phase)
+            times = ((edges[:-1] + half)[:, None] + half[:, None] * x).ravel()
+        return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2])
 
     def on_event(self, event: Event, view: HarvestingView) -> None:
         s, t, i, j = self.system, event.time, event.target, event.agent
@@ -204,7 +200,7 @@ class AdjointIPAEstimator(PathGradient):
         s, obj = self.system, self.system.objective
         lam_X, lam_Y = np.zeros(s.M), np.zeros(s.M)
         lam_Z = np.broadcast_to(self._c_final * obj.alpha[:, None], (s.M, s.N)).copy()
-        flow_blocks: list[list] = [[] for _ in range(s.N)]
+        blocks = [[(t, G, None) for t, G in deeper] for deeper in self._deeper]  # (times, G, phase or None)
         carry = 0.0  # beta handed back by an induced xi+
         for item in reversed(self._tape):
             if isinstance(item, _Mode):
@@ -212,7 +208,13 @@ class AdjointIPAEstimator(PathGradient):
                     eX, eZ, eY = f.ends
                     omega = np.append(f.omega, eX @ lam_X + (eZ * lam_Z).sum() + eY @ lam_Y)
                     W = quadrature.running_adjoint(f.edges, omega, np.append(item.nodes, item.end))
-                    flow_blocks[f.agent].append((f.times, (f.k * W.ravel())[:, None] * f.unit, f.phase))
+                    G = (f.k * W.ravel())[:, None] * f.unit
+                    if f.times is None:
+                        item.at_nodes[f.agent] = item.at_nodes[f.agent] + G
+                    else:
+                        blocks[f.agent].append((f.times, G, None))
+                for j, G in item.at_nodes.items():
+                    blocks[j].append((item.nodes, G, item.phases[j]))
                 lam_X += item.lam[0]
                 lam_Z += item.lam[1]
                 lam_Y += item.lam[2]
@@ -229,7 +231,7 @@ class AdjointIPAEstimator(PathGradient):
             if not guard:
                 continue
             if guard[0] == "distance":
-                flow_blocks[guard[1]].append((np.array([item.time]), beta * guard[2], guard[3]))
+                blocks[guard[1]].append((np.array([item.time]), beta * guard[2], guard[3]))
             elif guard[0] == "induced":
                 carry = beta
             elif guard[1] == "xi0":
@@ -240,9 +242,8 @@ class AdjointIPAEstimator(PathGradient):
         for j, (motion, sl) in enumerate(zip(s.motions, self.slices)):
             if sl is None:
                 continue
-            blocks = self._blocks[j] + flow_blocks[j]
-            kept = [b for b in blocks if b[2] is not None]
-            fresh = [b for b in blocks if b[2] is None]
+            kept = [b for b in blocks[j] if b[2] is not None]
+            fresh = [b for b in blocks[j] if b[2] is None]
             times = np.concatenate([b[0] for b in kept + fresh])
             G = np.concatenate([b[1] for b in kept + fresh])
             phases = [b[2] for b in kept]
