@@ -64,9 +64,9 @@ def main(argv=None) -> int:
         t0 = clock()
         simulate(mission, plot_samples=0)
         t1 = clock()
-        simulate_with_gradient(mission, sweep="forward")
+        simulate_with_gradient(mission, sweep="forward")[1].gradient()
         t_forward = clock()
-        simulate_with_gradient(mission)
+        simulate_with_gradient(mission)[1].gradient()  # the adjoint's backward sweep is in gradient()
         t2 = clock()
         if not args.no_fd:
             for k in range(theta.size):

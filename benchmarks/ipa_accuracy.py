@@ -1,8 +1,8 @@
 """IPA against central finite differences on the 50 random pairs of tests/test_ipa.py:
 share of coordinates within 1e-3 (in all and per trajectory family), median and worst error,
-for the exact and thesis forms.
+for the exact and thesis forms, with the adjoint sweep (the default) or the forward one.
 
-    python benchmarks/ipa_accuracy.py [--close-pass C]       (about 1-2 minutes)
+    python benchmarks/ipa_accuracy.py [--close-pass C] [--sweep adjoint|forward]       (about 1-2 minutes)
 
 ``--close-pass`` overrides ``policies.ipa.CLOSE_PASS`` (0: no grading towards the closest
 approach, the adaptive bisection alone; a large value: grading towards it on every pass).
@@ -28,12 +28,14 @@ from test_ipa import _finite_differences, _pairs, _relative  # noqa: E402
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--close-pass", type=float, default=ipa.CLOSE_PASS)
-    ipa.CLOSE_PASS = parser.parse_args(argv).close_pass
+    parser.add_argument("--sweep", choices=ipa.SWEEPS, default="adjoint")
+    args = parser.parse_args(argv)
+    ipa.CLOSE_PASS = args.close_pass
     exact, thesis, family = [], [], []
     for mission in _pairs():
         fd = _finite_differences(mission)
-        exact.append(_relative(simulate_with_gradient(mission)[1].gradient(), fd))
-        thesis.append(_relative(simulate_with_gradient(mission, exact=False)[1].gradient(), fd))
+        exact.append(_relative(simulate_with_gradient(mission, sweep=args.sweep)[1].gradient(), fd))
+        thesis.append(_relative(simulate_with_gradient(mission, exact=False, sweep=args.sweep)[1].gradient(), fd))
         family += [a.motion.kind for a in mission.agents for _ in agent_theta(a)]
     family = np.array(family)
     for name, errors in (("exact", np.concatenate(exact)), ("thesis (A.31)", np.concatenate(thesis))):

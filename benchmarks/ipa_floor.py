@@ -1,4 +1,4 @@
-"""How much of the IPA cost each part of the estimator carries, on the mission of bench_ipa.py:
+"""How much of the IPA cost each part of the forward estimator carries, on the mission of bench_ipa.py:
 the gradient run against a plain run, in full, then with dJ3 switched off, then also the
 dJ1, dJ2, dJ4 integrals, leaving the state derivatives X', Z', Y' (ds/dTheta at the nodes, the
 running integrals, tau' at events), and in full but with ds/dTheta only for the agents whose
@@ -64,7 +64,7 @@ def timed(replaced: dict, mission) -> float:
         setattr(IPAEstimator, name, method)
     try:
         t0 = time.process_time()
-        simulate_with_gradient(mission)
+        simulate_with_gradient(mission, sweep="forward")
         return time.process_time() - t0
     finally:
         for name, method in saved.items():
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args(argv)
     mission = curve_mission()
-    simulate_with_gradient(mission)  # warm up
+    simulate_with_gradient(mission, sweep="forward")  # warm up
     plain, runs = [], {label: [] for label, _ in CUTS}
     for _ in range(args.repeats):  # round robin, so that the machine's load hits all alike
         t0 = time.process_time()

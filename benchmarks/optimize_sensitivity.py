@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.experiments_optimized import HARMONICS, ITERATIONS, load_example  # noqa: E402
-from policies import ipa  # noqa: E402
+from policies.ipa_adjoint import AdjointIPAEstimator  # noqa: E402  (the optimizer's default sweep)
 from policies.optimize import optimize, starting_mission  # noqa: E402
 
 RUNS = (  # label, example, family, ellipses per agent, experiment (for its budget)
@@ -33,18 +33,18 @@ def main(argv=None) -> int:
     parser.add_argument("--relative", type=float, default=1e-12)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
-    exact = ipa.IPAEstimator.gradient
+    exact = AdjointIPAEstimator.gradient
 
-    def moved(self: ipa.IPAEstimator) -> np.ndarray:
+    def moved(self: AdjointIPAEstimator) -> np.ndarray:
         g = exact(self)
         return g * (1.0 + args.relative * rng.choice([-1.0, 1.0], g.size))
 
     for label, example, family, ellipses, experiment in RUNS:
         start = starting_mission(load_example(example), family, HARMONICS, ellipses=ellipses)
         a = optimize(start, iterations=ITERATIONS[experiment]).history["J"].to_numpy()
-        ipa.IPAEstimator.gradient = moved
+        AdjointIPAEstimator.gradient = moved
         b = optimize(start, iterations=ITERATIONS[experiment]).history["J"].to_numpy()
-        ipa.IPAEstimator.gradient = exact
+        AdjointIPAEstimator.gradient = exact
         n = min(a.size, b.size)
         gap = np.abs(a[:n] - b[:n])
         marks = ", ".join(f"{k}: {gap[k]:.0e}" for k in sorted({1, n // 4, n // 2, 3 * n // 4, n - 1}))

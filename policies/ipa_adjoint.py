@@ -96,6 +96,7 @@ class AdjointIPAEstimator(PathGradient):
         self._tape: list[_Mode | _Jump] = []
         self._deeper: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(system.N)]  # dJ3's finer meshes
         self._last_time = -1.0
+        self._swept: tuple[int, np.ndarray] | None = None
 
     # ---------------------------------------------------------------- recording
     def _segment(self, seg: Segment) -> None:
@@ -197,6 +198,12 @@ class AdjointIPAEstimator(PathGradient):
 
     # ---------------------------------------------------------------- the sweep
     def gradient(self) -> np.ndarray:
+        if self._swept is None or self._swept[0] != len(self._tape):  # once per recorded run
+            self._swept = (len(self._tape), self._sweep())
+        return self._swept[1].copy()
+
+    def _sweep(self) -> np.ndarray:
+        """The backward sweep over the tape, then the contraction with ds/dTheta per agent."""
         s, obj = self.system, self.system.objective
         lam_X, lam_Y = np.zeros(s.M), np.zeros(s.M)
         lam_Z = np.broadcast_to(self._c_final * obj.alpha[:, None], (s.M, s.N)).copy()
@@ -204,16 +211,17 @@ class AdjointIPAEstimator(PathGradient):
         carry = 0.0  # beta handed back by an induced xi+
         for item in reversed(self._tape):
             if isinstance(item, _Mode):
+                at_nodes = dict(item.at_nodes)  # the tape stays as recorded: gradient() may be asked again
                 for f in item.flows:
                     eX, eZ, eY = f.ends
                     omega = np.append(f.omega, eX @ lam_X + (eZ * lam_Z).sum() + eY @ lam_Y)
                     W = quadrature.running_adjoint(f.edges, omega, np.append(item.nodes, item.end))
                     G = (f.k * W.ravel())[:, None] * f.unit
                     if f.times is None:
-                        item.at_nodes[f.agent] = item.at_nodes[f.agent] + G
+                        at_nodes[f.agent] = at_nodes[f.agent] + G
                     else:
                         blocks[f.agent].append((f.times, G, None))
-                for j, G in item.at_nodes.items():
+                for j, G in at_nodes.items():
                     blocks[j].append((item.nodes, G, item.phases[j]))
                 lam_X += item.lam[0]
                 lam_Z += item.lam[1]

@@ -96,6 +96,7 @@ def test_the_sweeps_agree_on_the_examples(name, exact):
     g = forward.gradient()
     assert len(run.events) > 5 and np.abs(g).max() > 0.0
     assert np.abs(adjoint.gradient() - g).max() <= 1e-12 * np.abs(g).max()
+    assert np.array_equal(adjoint._sweep(), adjoint._sweep())  # the sweep leaves the tape as recorded
 
 
 def test_an_unknown_sweep_is_refused():
