@@ -11,6 +11,12 @@ with ``--case-iii`` it is the start curves of table-4.4's elliptical or Fourier 
 
 from __future__ import annotations
 
+import os
+
+# one BLAS thread: otherwise the CPU clock counts its threads spinning after a large product
+# in whichever run comes next (and on 2 shared cores they slow the wall clock too)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import dataclasses
 import statistics

@@ -126,9 +126,9 @@ class CellTable:
         self.mid = 0.5 * (self.edges[:-1] + self.edges[1:])
         values = np.asarray(f if isinstance(f, np.ndarray) else f(self.mid[:, None] + self.half[:, None] * x))
         scale = self.half.reshape((-1, 1) + (1,) * (values.ndim - 2))
-        whole = np.einsum("cl...,l->c...", values, w) * scale[:, 0]
+        whole = np.tensordot(values, w, axes=([1], [0])) * scale[:, 0]  # one matrix product each (einsum loops)
         self.at_edges = np.concatenate((np.zeros((1,) + whole.shape[1:]), np.cumsum(whole, axis=0)))
-        self._integral = np.einsum("ml,cl...->cm...", _integral_coefficients(order), values) * scale
+        self._integral = np.moveaxis(np.tensordot(_integral_coefficients(order), values, axes=([1], [1])), 0, 1) * scale
         self._values = values
 
     @cached_property
@@ -155,11 +155,13 @@ class CellTable:
 
     def weighted_sum(self, located: tuple[np.ndarray, np.ndarray], c: np.ndarray) -> np.ndarray:
         """sum_n c[n] F(x_n) at points from :meth:`locate`, shape tail, without forming F at
-        each point: the weights are summed per cell, then met with the cells' coefficients."""
+        each point: the weights are summed per cell (first over runs of points in one cell, as
+        times along a path come), then met with the cells' coefficients."""
         k, basis = located
         cells, m = self.half.size, basis.shape[1]
-        per_cell = np.bincount((k[:, None] * m + np.arange(m)).ravel(), weights=(c[:, None] * basis).ravel(),
-                               minlength=cells * m)
+        starts = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1])))
+        runs = np.add.reduceat(c[:, None] * basis, starts, axis=0)  # (runs, m)
+        per_cell = np.bincount((k[starts, None] * m + np.arange(m)).ravel(), weights=runs.ravel(), minlength=cells * m)
         return (np.bincount(k, weights=c, minlength=cells) @ self.at_edges[:-1].reshape(cells, -1)
                 + per_cell @ self._integral.reshape(cells * m, -1)).reshape(self.at_edges.shape[1:])
 

@@ -336,6 +336,12 @@ class CurveShape(ABC):
         tangent, grad = self.tangent_and_point_gradient(rho)
         return tangent, G.ravel() @ grad.reshape(G.size, -1)
 
+    def speed_gradient(self, rho: np.ndarray) -> np.ndarray:
+        """d|x_rho|/dTheta = x_rho . d(x_rho)/dTheta / |x_rho|, shape rho.shape + (P,): the
+        integrand of the arc length's gradient (a shape may skip forming d(x_rho)/dTheta)."""
+        t = self.tangent(rho)
+        return np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True), self.tangent_gradient(rho))
+
 
 class Ellipse(CurveShape):
     """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
@@ -525,6 +531,16 @@ class FourierCurve(CurveShape):
         sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
         return self._tangent_from(cx, cy), self._gradient_from(sx, cx, sy, cy, tangent=False)
 
+    def speed_gradient(self, rho):
+        ax, ay = self._args(rho)
+        kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
+        cx, cy = np.cos(ax), np.cos(ay)
+        tx, ty = cx @ (self.a * kx), cy @ (self.b * ky)
+        speed = np.hypot(tx, ty)
+        ux, uy = (tx / speed)[..., None], (ty / speed)[..., None]  # x_rho / |x_rho|, met with the columns of _gradient_from
+        return np.concatenate((ux * (kx * cx), uy * (ky * cy), -ux * ((self.a * kx) * np.sin(ax)),
+                               -uy * ((self.b * ky) * np.sin(ay))), axis=-1)
+
     def tangent_and_weighted_point_gradient(self, rho, G):
         ax, ay = self._args(rho)
         sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
@@ -576,11 +592,7 @@ class CurveMotion(Motion):
     @cached_property
     def _arc_gradient(self) -> quadrature.CellTable:
         """dS/dTheta of the arc length from rho = 0: int x_rho . d(x_rho)/dTheta / |x_rho|."""
-        def integrand(rho: np.ndarray) -> np.ndarray:
-            t = self.shape.tangent(rho)
-            return np.einsum("...k,...kp->...p", t / np.linalg.norm(t, axis=-1, keepdims=True),
-                             self.shape.tangent_gradient(rho))
-        return quadrature.CellTable(integrand, self._edges, self.ARC_ORDER)
+        return quadrature.CellTable(self.shape.speed_gradient, self._edges, self.ARC_ORDER)
 
     @property
     def parameters(self) -> tuple[str, ...]:

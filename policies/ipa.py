@@ -150,12 +150,12 @@ class PathGradient(ABC):
         for I_j = log(1 + P_j), P_j = d_Bj^+ prod_i d_ij^+ (4.15): dI_j/dTheta = P/(1+P)
         sum_k grad d_k . s' / d_k^+ while every d^+ > 0 (log P finite), else 0 (the max is flat)."""
         obj = self.system.objective
-        rel = S[None] - obj.disk_centers[:, None, :]  # (M + 1, n, 2)
         dplus = d - obj.disk_radii[:, j, None]
         idle = np.isfinite(log_p)  # (n,)
-        safe = np.where(dplus > 0.0, dplus, 1.0)
         weight = np.where(idle, weights / (1.0 + np.exp(-log_p)), 0.0)  # P / (1 + P) times the rule's weight
-        pull = (rel / (np.where(d > 0.0, d, 1.0) * safe)[..., None]).sum(axis=0)  # sum_k grad d_k / d_k^+, (n, 2)
+        # sum_k grad d_k / d_k^+ = sum_k c_k (s - w_k) with c_k = 1 / (d_k d_k^+): (n, 2)
+        c = 1.0 / (np.where(d > 0.0, d, 1.0) * np.where(dplus > 0.0, dplus, 1.0))
+        pull = S * c.sum(axis=0)[:, None] - c.T @ obj.disk_centers
         return weight[:, None] * pull
 
     # ---------------------------------------------------------------- at events

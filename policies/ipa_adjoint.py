@@ -153,14 +153,13 @@ class AdjointIPAEstimator(PathGradient):
         judged by (grad d, d-dot) at the forward run's tolerance, and grad d at their points."""
         motion = self.system.motions[j]
 
-        def direction(u: np.ndarray) -> np.ndarray:
-            rel = motion.position(u) - target
+        def direction(u: np.ndarray, S: np.ndarray | None = None) -> np.ndarray:
+            rel = (motion.position(u) if S is None else S) - target
             unit = rel / np.hypot(rel[:, 0], rel[:, 1])[:, None]
             return np.column_stack((unit, np.einsum("nk,nk->n", unit, motion.velocity(u))))
 
-        rel = seg.S[j] - target
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        values = direction(seg.nodes)  # the nodes' phase is memoized: no new solve
+        values = direction(seg.nodes, seg.S[j])  # the nodes' phase is memoized: no new solve
+        dist = np.einsum("nk,nk->n", seg.S[j] - target, values[:, :2])
         edges, vals, refined = quadrature.adaptive_panels(
             values, direction, seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, target, dist))
         x, _ = quadrature._reference(quadrature.ORDER)
