@@ -229,8 +229,9 @@ class HarvestingSystem:
         at the same instant share one phase solve (:meth:`models.motion.CurveMotion.rho`)."""
         return self.motions[j].position(np.array([t]))[0]
 
-    def _p(self, i: int, j: int, t: float) -> float:
-        d = float(np.linalg.norm(self._at(j, t) - self.w[i]))
+    def _p(self, i: int, j: int, t: float, s: np.ndarray | None = None) -> float:
+        """p_ij(t) (4.3), from agent j's position s at t if known."""
+        d = float(np.linalg.norm((self._at(j, t) if s is None else s) - self.w[i]))
         return max(0.0, 1.0 - d / self.r[i, j])
 
     def sigma(self, i: int, t: float) -> float:
@@ -254,21 +255,23 @@ class HarvestingSystem:
     def mode(self) -> Mode:
         return Mode(self.connected.copy(), self.empty.copy(), self.at_base.copy(), self.z_positive.copy())
 
-    def flows(self, t: float, mode: Mode, targets: np.ndarray, agents: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def flows(self, t: float, mode: Mode, targets: np.ndarray, agents: np.ndarray,
+              positions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The flows that move data at time t under ``mode``: the right-hand sides of (4.5),
         (4.7), (4.9) without the inflow sigma_i (packets are jumps), as X' (M,), Z' (M, N),
         Y' (M,), from the collections at ``targets`` and the deliveries of ``agents`` only (all
-        of them give the whole flow; the entries an event changes give what it changes)."""
+        of them give the whole flow; the entries an event changes give what it changes).
+        ``positions``: the agents' positions at t (N, 2), if known."""
+        at = (lambda j: self._at(j, t)) if positions is None else positions.__getitem__
         dX, dZ, dY = np.zeros(self.M), np.zeros((self.M, self.N)), np.zeros(self.M)
         for i in targets[mode.connected[targets] >= 0]:
             c = mode.connected[i]
-            collect = self.sigma(i, t) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t)
+            collect = self.sigma(i, t) if mode.empty[i] else self.mu[i, c] * self._p(i, c, t, at(c))
             dX[i] -= collect
             dZ[i, c] += collect
         if self.delivers:
             for j in agents[mode.at_base[agents]]:
-                d = float(np.linalg.norm(self._at(j, t) - self.wB))
+                d = float(np.linalg.norm(at(j) - self.wB))
                 out = self.beta[j] * max(0.0, 1.0 - d / self.rB[j])
                 rows = np.flatnonzero(mode.z_positive[:, j])
                 dZ[rows, j] -= out

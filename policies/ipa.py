@@ -159,27 +159,28 @@ class PathGradient(ABC):
         return weight[:, None] * pull
 
     # ---------------------------------------------------------------- at events
-    def _flow_jumps(self, t: float, old: Mode, new: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """f(tau-) - f(tau+) of (3.16) for X, Z, Y: nonzero only where the mode changed."""
+    def _flow_jumps(self, t: float, old: Mode, new: Mode, positions: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f(tau-) - f(tau+) of (3.16) for X, Z, Y: nonzero only where the mode changed
+        (``positions``: the agents' at t, if known)."""
         targets, agents = old.changes(new)
-        fX0, fZ0, fY0 = self.system.flows(t, old, targets, agents)
-        fX1, fZ1, fY1 = self.system.flows(t, new, targets, agents)
+        fX0, fZ0, fY0 = self.system.flows(t, old, targets, agents, positions)
+        fX1, fZ1, fY1 = self.system.flows(t, new, targets, agents, positions)
         return fX0 - fX1, fZ0 - fZ1, fY0 - fY1
 
-    def _queue_rate(self, event: Event) -> float:
-        """The time derivative of an emptying queue's guard: X_i' = sigma_i - what leaves it at
-        `xi0` (4.40), Z_ij' = what target i and agent j move at `zeta0` (4.60)."""
+    def _queue_rate(self, event: Event, mode: Mode, positions: np.ndarray | None = None) -> float:
+        """The time derivative of an emptying queue's guard under ``mode`` (the one before the
+        event): X_i' = sigma_i - what leaves it at `xi0` (4.40), Z_ij' = what target i and agent
+        j move at `zeta0` (4.60)."""
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.kind == "xi0":
-            return s.sigma(i, t) + s.flows(t, self.mode, np.array([i]), np.empty(0, int))[0][i]
-        return s.flows(t, self.mode, np.array([i]), np.array([j]))[1][i, j]
+            return s.sigma(i, t) + s.flows(t, mode, np.array([i]), np.empty(0, int), positions)[0][i]
+        return s.flows(t, mode, np.array([i]), np.array([j]), positions)[1][i, j]
 
     def _direction(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
         """The unit vector from w to s_j(t) (grad_s |s_j - w|) and d|s_j - w|/dt at time t."""
         motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
-        rel = motion.position(at)[0] - w
-        unit = rel / np.linalg.norm(rel)
-        return unit, float(unit @ motion.velocity(at)[0])
+        return _direction_at(motion.position(at)[0], motion.velocity(at)[0], w)
 
     # ---------------------------------------------------------------- result
     def by_agent(self) -> list[dict | None]:
@@ -375,9 +376,9 @@ class IPAEstimator(PathGradient):
             d_theta, d_t = self._distance_rates(j, s.w[i] if event.kind.startswith("delta") else s.wB, t)
             return -d_theta / d_t
         if event.kind == "xi0":  # guard X_i (4.40)
-            return -self.dX[i] / self._queue_rate(event)
+            return -self.dX[i] / self._queue_rate(event, self.mode)
         if event.kind == "zeta0":  # guard Z_ij (4.60)
-            return -self.dZ[i, j] / self._queue_rate(event)
+            return -self.dZ[i, j] / self._queue_rate(event, self.mode)
         if event.kind == "xi+":
             if t == self._last[0]:  # induced by the event just before it (a hand-over)
                 return self._last[1]
@@ -409,6 +410,13 @@ class IPAEstimator(PathGradient):
             if sl is not None:
                 grad[sl] += motion.penalty_gradient()  # the penalty of (4.76), 0 but for ellipses
         return grad
+
+def _direction_at(s: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+    """The unit vector from w to an agent at s moving with velocity v, and d|s - w|/dt."""
+    rel = s - w
+    unit = rel / np.linalg.norm(rel)
+    return unit, float(unit @ v)
+
 
 def _on_finer_mesh(seg: Segment, values: np.ndarray, t3: np.ndarray) -> np.ndarray:
     """Values (n, k) at the segment's nodes, at the times t3 of a mesh graded deeper

@@ -38,8 +38,11 @@ import numpy as np
 
 from des import quadrature
 from des.events import Event
-from models.harvesting import QUAD_PANEL, HarvestingView, Segment
-from policies.ipa import PathGradient, _on_finer_mesh
+from models.harvesting import QUAD_PANEL, HarvestingView, Mode, Segment
+from policies.ipa import PathGradient, _direction_at, _on_finer_mesh
+
+
+DISTANCE_GUARDS = ("delta0", "delta+", "base0", "base+")
 
 
 @dataclass
@@ -73,13 +76,19 @@ class _Mode:
 
 @dataclass
 class _Jump:
-    """An event: the flow jumps df (None if it cannot move tau'), the resets, and tau'."""
+    """An event as the sweep needs it: the modes around it, and its guard's kind ("distance",
+    "inflow" for an endogenous xi+, "state" for xi0 and zeta0, "induced" for an xi+ that the
+    event before it at the same time caused, "" when tau' = 0), with the agent whose ds/dTheta
+    the guard meets, the disk's centre and, for "inflow", sigma_i'(t). The positions and
+    velocities there are taken in the sweep, for all events at once."""
 
-    time: float
-    jumps: tuple[np.ndarray, np.ndarray, np.ndarray] | None
-    reset_X: int | None
-    reset_Z: tuple[int, int] | None
-    guard: tuple  # ("distance", j, G per unit beta, phase) | ("state", "X"|"Z", index, 1/rate) | ("induced",) | ()
+    event: Event
+    old: Mode
+    new: Mode
+    guard: str
+    agent: int | None = None
+    center: np.ndarray | None = None
+    slope: float = 0.0
 
 
 class AdjointIPAEstimator(PathGradient):
@@ -170,29 +179,24 @@ class AdjointIPAEstimator(PathGradient):
         return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2])
 
     def on_event(self, event: Event, view: HarvestingView) -> None:
-        s, t, i, j = self.system, event.time, event.target, event.agent
-        new, kind = view.mode, event.kind
-        guard: tuple = ()
+        s, t, i, j, kind = self.system, event.time, event.target, event.agent, event.kind
+        jump = _Jump(event, self.mode, view.mode, "")
         if not (event.exogenous or self.P == 0):
-            if kind in ("delta0", "delta+", "base0", "base+") and self.slices[j] is not None:
-                unit, d_t = self._direction(j, s.w[i] if kind.startswith("delta") else s.wB, t)
-                guard = ("distance", j, -unit[None] / d_t, s.motions[j].phase(np.array([t])))
+            if kind in DISTANCE_GUARDS:
+                if self.slices[j] is not None:
+                    jump.guard, jump.agent, jump.center = "distance", j, s.w[i] if kind.startswith("delta") else s.wB
             elif kind in ("xi0", "zeta0"):
-                guard = ("state", kind, 1.0 / self._queue_rate(event))
+                jump.guard = "state"
             elif kind == "xi+" and t == self._last_time:
-                guard = ("induced",)
+                jump.guard = "induced"
             elif kind == "xi+":
-                c = self.mode.connected[i]
+                c = int(self.mode.connected[i])
                 if c >= 0 and self.slices[c] is not None:
-                    k = s.mu[i, c] / s.r[i, c]
-                    unit, d_t = self._direction(c, s.w[i], t)
-                    rate = -k * d_t - s.arrivals[i].slope(t)  # guard mu p - sigma (IPAEstimator._tau_prime)
-                    guard = ("distance", int(c), k * unit[None] / rate, s.motions[c].phase(np.array([t])))
-            elif kind not in ("delta0", "delta+", "base0", "base+"):
+                    jump.guard, jump.agent, jump.center, jump.slope = "inflow", c, s.w[i], s.arrivals[i].slope(t)
+            else:
                 raise ValueError(f"unknown event kind {kind!r}")
-        jumps = self._flow_jumps(t, self.mode, new) if guard else None
-        self._tape.append(_Jump(t, jumps, i if kind == "xi0" else None, (i, j) if kind == "zeta0" else None, guard))
-        self.mode = new
+        self._tape.append(jump)
+        self.mode = view.mode
         self._last_time = t
 
     # ---------------------------------------------------------------- the sweep
@@ -207,6 +211,14 @@ class AdjointIPAEstimator(PathGradient):
         lam_X, lam_Y = np.zeros(s.M), np.zeros(s.M)
         lam_Z = np.broadcast_to(self._c_final * obj.alpha[:, None], (s.M, s.N)).copy()
         blocks = [[(t, G, None) for t, G in deeper] for deeper in self._deeper]  # (times, G, phase or None)
+        # every event's positions and velocities, one evaluation per agent; tau' weights G there
+        jumps = [item for item in self._tape if isinstance(item, _Jump)]
+        times = np.array([jump.event.time for jump in jumps])
+        positions = np.stack([motion.position(times) for motion in s.motions], axis=1)  # (events, N, 2)
+        guarded = {jump.agent for jump in jumps if jump.agent is not None}
+        velocities = {j: s.motions[j].velocity(times) for j in guarded}
+        at_events = {j: (np.zeros((times.size, 2)), s.motions[j].phase(times)) for j in guarded}
+        e = len(jumps)
         carry = 0.0  # beta handed back by an induced xi+
         for item in reversed(self._tape):
             if isinstance(item, _Mode):
@@ -226,25 +238,35 @@ class AdjointIPAEstimator(PathGradient):
                 lam_Z += item.lam[1]
                 lam_Y += item.lam[2]
                 continue
+            e -= 1
+            event, S = item.event, positions[e]
             beta, carry = carry, 0.0
-            if item.reset_X is not None:  # R^T: X_i' is set to 0 at xi0, not carried (Proposition 4.1)
-                lam_X[item.reset_X] = 0.0
-            if item.reset_Z is not None:
-                lam_Z[item.reset_Z] = 0.0
-            if item.jumps is not None:  # beta = lambda(tau+) . R df = (R^T lambda(tau+)) . df
-                fX, fZ, fY = item.jumps
-                beta += lam_X @ fX + (lam_Z * fZ).sum() + lam_Y @ fY
-            guard = item.guard
-            if not guard:
+            if event.kind == "xi0":  # R^T: X_i' is set to 0 at xi0, not carried (Proposition 4.1)
+                lam_X[event.target] = 0.0
+            if event.kind == "zeta0":
+                lam_Z[event.target, event.agent] = 0.0
+            if not item.guard:
                 continue
-            if guard[0] == "distance":
-                blocks[guard[1]].append((np.array([item.time]), beta * guard[2], guard[3]))
-            elif guard[0] == "induced":
+            fX, fZ, fY = self._flow_jumps(event.time, item.old, item.new, S)
+            beta += lam_X @ fX + (lam_Z * fZ).sum() + lam_Y @ fY  # lambda(tau+) . R df = (R^T lambda(tau+)) . df
+            if item.guard == "induced":
                 carry = beta
-            elif guard[1] == "xi0":
-                lam_X[item.reset_X] -= beta * guard[2]
+            elif item.guard == "state":
+                rate = self._queue_rate(event, item.old, S)  # tau' = -(X_i' or Z_ij') / rate
+                if event.kind == "xi0":
+                    lam_X[event.target] -= beta / rate
+                else:
+                    lam_Z[event.target, event.agent] -= beta / rate
             else:
-                lam_Z[item.reset_Z] -= beta * guard[2]
+                j = item.agent
+                unit, d_t = _direction_at(S[j], velocities[j][e], item.center)
+                if item.guard == "distance":  # tau' = -grad d . s' / d_t
+                    at_events[j][0][e] += -beta * unit / d_t
+                else:  # xi+: guard mu p - sigma, tau' = k grad d . s' / (-k d_t - sigma'), k = mu / r
+                    k = s.mu[event.target, j] / s.r[event.target, j]
+                    at_events[j][0][e] += beta * k * unit / (-k * d_t - item.slope)
+        for j, (G, phase) in at_events.items():
+            blocks[j].append((times, G, phase))
         grad = np.zeros(self.P)
         for j, (motion, sl) in enumerate(zip(s.motions, self.slices)):
             if sl is None:
