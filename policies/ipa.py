@@ -27,6 +27,7 @@ Theta, so ds/dTheta includes x_rho drho/dTheta (:meth:`models.motion.CurveMotion
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
 import numpy as np
 
@@ -123,16 +124,21 @@ class PathGradient(ABC):
         return grading
 
     # ---------------------------------------------------------------- integrands
-    def _j4_parts(self, seg: Segment) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    def _j4_parts(self, seg: Segment) -> tuple[np.ndarray, Callable[[int], np.ndarray], np.ndarray | None, np.ndarray]:
         """J4 (4.20) = sum_i alpha_i X_i sum_j Q_ij + sum_j (sum_i alpha_i Z_ij) Q_Bj at the
         segment's nodes, with Q_ij = |s_j|^2 m0_i - 2 s_j . m1_i + m2_i (the stacked hull moments
-        of the objective), taken apart for its derivative: sum_j Q_ij (M, n), Q_Bj (N, n; None
-        without a base) and d/ds_j of the integrand (N, n, 2), where grad_s sum_i alpha_i X_i
-        Q_ij = 2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
-        s, obj = self.system, self.system.objective
+        of the objective), taken apart for its derivative: the rule's sums of sum_j Q_ij (M,),
+        sum_j Q_ij at the nodes (n,) for a target i (the function), Q_Bj (N, n; None without a
+        base) and d/ds_j of the integrand (N, n, 2), where grad_s sum_i alpha_i X_i Q_ij =
+        2 s_j (sum_i alpha_i X_i m0_i) - 2 sum_i alpha_i X_i m1_i."""
+        s, obj, w = self.system, self.system.objective, seg.weights
         n, Sj = seg.nodes.size, seg.S  # (N, n, 2)
-        Q = (obj._m0[:, None] * np.einsum("jnk,jnk->n", Sj, Sj) - 2.0 * obj._m1 @ Sj.sum(axis=0).T
-             + s.N * obj._m2[:, None])  # sum_j Q_ij, (M, n)
+        s2, s1 = np.einsum("jnk,jnk->n", Sj, Sj), Sj.sum(axis=0)  # sum_j |s_j|^2, sum_j s_j
+        Qw = obj._m0 * (s2 @ w) - 2.0 * obj._m1 @ (w @ s1) + s.N * w.sum() * obj._m2
+
+        def Q(i: int) -> np.ndarray:
+            return obj._m0[i] * s2 - 2.0 * s1 @ obj._m1[i] + s.N * obj._m2[i]
+
         aX = obj.alpha[:, None] * seg.X[:, :n]
         c0, c1 = obj._m0 @ aX, aX.T @ obj._m1  # (n,), (n, 2)
         grad_s = 2.0 * (Sj * c0[:, None] - c1)  # (N, n, 2): d/ds_j of the targets' part
@@ -140,7 +146,7 @@ class PathGradient(ABC):
         if obj.base_moments is not None:
             QB = obj.base_moments.quadratic(Sj)  # (N, n)
             grad_s += np.einsum("i,ijn->jn", obj.alpha, seg.Z[:, :, :n])[:, :, None] * obj.base_moments.gradient(Sj)
-        return Q, QB, grad_s
+        return Qw, Q, QB, grad_s
 
     def _idling_weights(self, j: int, S: np.ndarray, weights: np.ndarray, d: np.ndarray, log_p: np.ndarray
                         ) -> np.ndarray:
@@ -339,8 +345,8 @@ class IPAEstimator(PathGradient):
         out[0] = (a @ self.dX) * T + sum(a[i] * (w @ inc[:n]) for i, inc in dX.items())
         if s.delivers:
             out[1] = (a @ self.dY) * T + sum(a[rows].sum() * (w @ inc[:n]) for rows, inc in dY)
-        Q, QB, grad_s = self._j4_parts(seg)
-        g4 = (a[:, None] * self.dX).T @ (Q @ w) + sum(a[i] * ((w * Q[i]) @ inc[:n]) for i, inc in dX.items())
+        Qw, Q, QB, grad_s = self._j4_parts(seg)
+        g4 = (a[:, None] * self.dX).T @ Qw + sum(a[i] * ((w * Q(i)) @ inc[:n]) for i, inc in dX.items())
         if QB is not None:
             g4 += np.einsum("i,ijp->jp", a, self.dZ).T @ (QB @ w)
             g4 += sum(a[rows].sum() * ((w * QB[j]) @ inc[:n]) for rows, j, inc in dZ)

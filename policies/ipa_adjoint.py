@@ -117,11 +117,11 @@ class AdjointIPAEstimator(PathGradient):
         M, N = s.M, s.N
         a, w = obj.alpha, seg.weights
         c1, c2, c3, c4 = self._c
-        Q, QB, grad_s = self._j4_parts(seg)
+        Qw, Q, QB, grad_s = self._j4_parts(seg)
         agents = [j for j, sl in enumerate(self.slices) if sl is not None]
         at_nodes = {j: (c4 * w)[:, None] * grad_s[j] for j in agents}
         phases = {j: s.motions[j].phase(seg.nodes) for j in agents}
-        lam_X = c1 * w.sum() * a + c4 * a * (Q @ w)
+        lam_X = c1 * w.sum() * a + c4 * a * Qw
         lam_Y = c2 * w.sum() * a if s.delivers else np.zeros(M)
         lam_Z = c4 * np.outer(a, QB @ w) if QB is not None else np.zeros((M, N))
         flows = []
@@ -131,7 +131,7 @@ class AdjointIPAEstimator(PathGradient):
                 continue
             ends = (np.zeros(M), np.zeros((M, N)), np.zeros(M))
             ends[0][i], ends[1][i, c] = 1.0, -1.0
-            omega = c1 * a[i] * w + c4 * a[i] * w * Q[i] - (c4 * a[i] * w * QB[c] if QB is not None else 0.0)
+            omega = c1 * a[i] * w + c4 * a[i] * w * Q(i) - (c4 * a[i] * w * QB[c] if QB is not None else 0.0)
             flows.append(self._flow(seg, c, s.w[i], s.mu[i, c] / s.r[i, c], ends, omega))
         if s.delivers:
             for j in np.flatnonzero(mode.at_base):
