@@ -247,7 +247,6 @@ def _refill(edges0: np.ndarray, vals0: np.ndarray, edges: np.ndarray, f: Callabl
             order: int) -> np.ndarray:
     """Node values on the panels of ``edges`` (a refinement of ``edges0``): kept from ``vals0``
     on the panels no new edge cuts, from ``f`` on the others."""
-    x, _ = _reference(order)
     at = np.searchsorted(edges, edges0)
     kept = np.diff(at) == 1
     vals = np.empty((edges.size - 1,) + vals0.shape[1:])
@@ -255,10 +254,16 @@ def _refill(edges0: np.ndarray, vals0: np.ndarray, edges: np.ndarray, f: Callabl
     new = np.ones(edges.size - 1, bool)
     new[at[:-1][kept]] = False
     if new.any():
-        mid, half = 0.5 * (edges[1:] + edges[:-1])[new], 0.5 * np.diff(edges)[new]
-        out = np.asarray(f((mid[:, None] + half[:, None] * x).ravel()))
+        out = np.asarray(f(panel_points(edges, order)[new].ravel()))
         vals[new] = out.reshape((int(new.sum()),) + vals0.shape[1:])
     return vals
+
+
+def panel_points(edges: np.ndarray, order: int = ORDER) -> np.ndarray:
+    """The Gauss-Legendre points of each panel of ``edges``, shape (panels, order)."""
+    x, _ = _reference(order)
+    half = 0.5 * np.diff(edges)
+    return (edges[:-1] + half)[:, None] + half[:, None] * x
 
 
 def _unresolved(vals: np.ndarray, order: int, tol: float) -> np.ndarray:

@@ -22,6 +22,11 @@ Gauss-Legendre nodes as J itself (the model hands each integrated segment to the
 s'_j(t) is exact: the phase rho_j solves rho-dot = v / |x_rho| whose right side depends on
 Theta, so ds/dTheta includes x_rho drho/dTheta (:meth:`models.motion.CurveMotion.dposition`).
 ``exact=False`` is the thesis's form (A.31), rho held fixed.
+
+:class:`policies.ipa_adjoint.AdjointIPAEstimator` computes the same gradient backwards, one
+adjoint number per state instead of P columns; :func:`simulate_with_gradient` uses it unless
+``sweep="forward"``. What both share (Theta's layout, the dJ3 mesh, J4's parts, the close-pass
+grading, the flow jumps and guard rates) is :class:`PathGradient`.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
 from models.simulate import simulate
 
+DISTANCE_GUARDS = ("delta0", "delta+", "base0", "base+")  # events whose guard is d - r
 IDLING_LEVELS = 24  # at most this many graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
 CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
 
@@ -378,7 +384,7 @@ class IPAEstimator(PathGradient):
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.exogenous or self.P == 0:
             return np.zeros(self.P)
-        if event.kind in ("delta0", "delta+", "base0", "base+"):
+        if event.kind in DISTANCE_GUARDS:
             d_theta, d_t = self._distance_rates(j, s.w[i] if event.kind.startswith("delta") else s.wB, t)
             return -d_theta / d_t
         if event.kind == "xi0":  # guard X_i (4.40)

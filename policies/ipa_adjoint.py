@@ -22,12 +22,14 @@ adjoint lambda = dJ/d(X', Z', Y') (one number per state, not P):
   -X_i' / rate), `zeta0` likewise to lambda_Z_ij, and an `xi+` that an event at the same time
   induced passes beta on to that event (tau' is its tau').
 
-dJ3's and dJ4's direct terms are weights at the nodes from the start. The contraction with
-ds/dTheta is one call per agent at the end (:meth:`models.motion.Motion.dposition_weighted`),
-on the phases kept while the run evaluated the motion. Where a forward running integral refines
-its panels by the tail of grad d . s' (P columns), this one refines them by that of
-(grad d, d-dot) at the same tolerance, the direction's turning and the path's: the two meshes
-can differ, and with them the gradients, by about the quadrature's tolerance.
+dJ3's and dJ4's direct terms are weights at the nodes from the start. The events' positions,
+velocities, flow jumps and guard rates are taken in the sweep, one evaluation per agent for
+all event times. The contraction with ds/dTheta is one call per agent at the end
+(:meth:`models.motion.Motion.dposition_weighted`), on the phases kept while the run evaluated
+the motion. Where a forward running integral refines its panels by the tail of grad d . s'
+(P columns), this one refines them by that of (grad d, d-dot) at the same tolerance, the
+direction's turning and the path's: the two meshes could differ, and with them the gradients
+by about the quadrature's tolerance (on the missions of the tests they agree to rounding).
 """
 
 from __future__ import annotations
@@ -38,11 +40,8 @@ import numpy as np
 
 from des import quadrature
 from des.events import Event
-from models.harvesting import QUAD_PANEL, HarvestingView, Mode, Segment
-from policies.ipa import PathGradient, _direction_at, _on_finer_mesh
-
-
-DISTANCE_GUARDS = ("delta0", "delta+", "base0", "base+")
+from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
+from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _on_finer_mesh
 
 
 @dataclass
@@ -95,7 +94,7 @@ class AdjointIPAEstimator(PathGradient):
     """:class:`policies.ipa.IPAEstimator`'s gradient by a backward sweep (module docstring):
     the same ``gradient()`` and ``by_agent()``, but no X', Z', Y' along the way."""
 
-    def __init__(self, system, exact: bool = True) -> None:
+    def __init__(self, system: HarvestingSystem, exact: bool = True) -> None:
         super().__init__(system, exact)
         T, obj = system.T, system.objective
         nz = obj.norm
@@ -109,6 +108,8 @@ class AdjointIPAEstimator(PathGradient):
 
     # ---------------------------------------------------------------- recording
     def _segment(self, seg: Segment) -> None:
+        """Record what the mode's stretch weighs the state derivatives at its start and
+        ds/dTheta at its nodes with, and its flows (:meth:`_flow`)."""
         s, mode, obj = self.system, seg.mode, self.system.objective
         n = seg.nodes.size
         self.mode = mode
@@ -157,7 +158,8 @@ class AdjointIPAEstimator(PathGradient):
                     self._deeper[j].append((t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0])))
         self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end, at_nodes, phases))
 
-    def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float, ends, omega: np.ndarray) -> _Flow:
+    def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float,
+              ends: tuple[np.ndarray, np.ndarray, np.ndarray], omega: np.ndarray) -> _Flow:
         """The panels on which grad d . s'_j towards ``target`` is resolved over the segment,
         judged by (grad d, d-dot) at the forward run's tolerance, and grad d at their points."""
         motion = self.system.motions[j]
@@ -171,16 +173,14 @@ class AdjointIPAEstimator(PathGradient):
         dist = np.einsum("nk,nk->n", seg.S[j] - target, values[:, :2])
         edges, vals, refined = quadrature.adaptive_panels(
             values, direction, seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, target, dist))
-        x, _ = quadrature._reference(quadrature.ORDER)
-        times = None  # the rule's own panels: the nodes
-        if refined:  # new times: their phase is solved with the others' at the end
-            half = 0.5 * np.diff(edges)
-            times = ((edges[:-1] + half)[:, None] + half[:, None] * x).ravel()
+        # on refined panels, new times: their phase is solved with the others' at the end
+        times = quadrature.panel_points(edges).ravel() if refined else None
         return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2])
 
     def on_event(self, event: Event, view: HarvestingView) -> None:
         s, t, i, j, kind = self.system, event.time, event.target, event.agent, event.kind
-        jump = _Jump(event, self.mode, view.mode, "")
+        new = view.mode
+        jump = _Jump(event, self.mode, new, "")
         if not (event.exogenous or self.P == 0):
             if kind in DISTANCE_GUARDS:
                 if self.slices[j] is not None:
@@ -196,7 +196,7 @@ class AdjointIPAEstimator(PathGradient):
             else:
                 raise ValueError(f"unknown event kind {kind!r}")
         self._tape.append(jump)
-        self.mode = view.mode
+        self.mode = new
         self._last_time = t
 
     # ---------------------------------------------------------------- the sweep

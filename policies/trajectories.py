@@ -6,7 +6,7 @@ Theta_j = [Theta_j^1, ..., Theta_j^E], five entries per ellipse in flight order;
 curve (4.74) has Theta_j = [a_1..a_Gx, b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies
 held fixed (their ratio decides whether the curve closes) and a_0, b_0 fixed by the base
 (4.75). Agents on waypoints carry none.
-The layout is the one :class:`policies.ipa.IPAEstimator` uses for its gradient.
+The layout is the one the IPA estimators (:class:`policies.ipa.PathGradient`) use for their gradient.
 """
 
 from __future__ import annotations
