@@ -1,10 +1,11 @@
-"""How much of the IPA cost each part of the forward estimator carries, on the mission of bench_ipa.py:
-the gradient run against a plain run, in full, then with dJ3 switched off, then also the
-dJ1, dJ2, dJ4 integrals, leaving the state derivatives X', Z', Y' (ds/dTheta at the nodes, the
-running integrals, tau' at events), and in full but with ds/dTheta only for the agents whose
-flows need it. The parts are switched off by replacing their methods for the measurement only
-(the gradient is then wrong); round robin in one run, CPU time, the median of each repeat's
-ratios.
+"""How much of the IPA cost each part of the forward estimator carries, on the mission of
+bench_ipa.py: the gradient run against a plain run, in full, then with dJ3 switched off, then
+also the dJ1, dJ2, dJ4 integrals, leaving the state derivatives X', Z', Y' (ds/dTheta at the
+nodes, the running integrals, tau' at events), in full but with ds/dTheta only for the agents
+whose flows need it, and with ds/dTheta zero everywhere (what not forming it could save: the
+reason for the adjoint sweep). The parts are switched off by replacing their methods for the
+measurement only (the gradient is then wrong); round robin in one run, CPU time, the median of
+each repeat's ratios.
 
     python benchmarks/ipa_floor.py [--repeats 7]
 """
@@ -60,6 +61,8 @@ CUTS = (
     ("without dJ3 and the dJ1, dJ2, dJ4 integrals",
      {"_idle": lambda self, seg: [], "_integrals": lambda self, *args: np.zeros((4, self.P))}),
     ("ds/dTheta only for the agents a flow needs", {"_paths": _paths_for_flows}),
+    ("ds/dTheta zero everywhere (nodes, refined points, events)",
+     {"ds": lambda self, j, ts: np.zeros((np.size(ts), 2, self.P))}),
 )
 
 
@@ -90,11 +93,11 @@ def main(argv=None) -> int:
         plain.append(time.process_time() - t0)
         for label, replaced in CUTS:
             runs[label].append(timed(replaced, mission))
-    print(f"{'plain simulation':46s} {statistics.median(plain):.4f} s  "
+    print(f"{'plain simulation':60s} {statistics.median(plain):.4f} s  "
           "(CPU time, medians; ratios: of each repeat's runs)")
     for label, times in runs.items():
         ratio = statistics.median(g / p for g, p in zip(times, plain))
-        print(f"{label:46s} {statistics.median(times):.4f} s  ({ratio:.2f}x)")
+        print(f"{label:60s} {statistics.median(times):.4f} s  ({ratio:.2f}x)")
     return 0
 
 

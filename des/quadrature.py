@@ -343,7 +343,7 @@ def running_adjoint(edges: np.ndarray, omega: np.ndarray, ts: np.ndarray, order:
     its Legendre basis there, F(ts[k]) = sum_{p < c(k)} half_p w . f_p + half_c(k) B_k G f_c(k)
     (G of :func:`_integral_coefficients`), so W_p = half_p (w sum_{k: c(k) > p} omega_k +
     G^T sum_{k: c(k) = p} omega_k B_k)."""
-    x, w = _reference(order)
+    _, w = _reference(order)
     half = 0.5 * np.diff(edges)
     k = cell_of(edges, ts, half.size)
     basis = legendre_basis((ts - (edges[k] + half[k])) / np.where(half[k] > 0.0, half[k], np.inf), order)

@@ -189,11 +189,6 @@ class PathGradient(ABC):
             return s.sigma(i, t) + s.flows(t, mode, np.array([i]), np.empty(0, int), positions)[0][i]
         return s.flows(t, mode, np.array([i]), np.array([j]), positions)[1][i, j]
 
-    def _direction(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
-        """The unit vector from w to s_j(t) (grad_s |s_j - w|) and d|s_j - w|/dt at time t."""
-        motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
-        return _direction_at(motion.position(at)[0], motion.velocity(at)[0], w)
-
     # ---------------------------------------------------------------- result
     def by_agent(self) -> list[dict | None]:
         """The gradient shaped like each agent's ``motion`` table in the mission file."""
@@ -406,8 +401,9 @@ class IPAEstimator(PathGradient):
 
     def _distance_rates(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
         """d|s_j - w|/dTheta (P,) and d|s_j - w|/dt at time t: what the guards of (3.18) need."""
-        unit, d_t = self._direction(j, w, t)
-        return unit @ self.ds(j, np.array([t]))[0], d_t
+        motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
+        unit, d_t = _direction_at(motion.position(at)[0], motion.velocity(at)[0], w)
+        return unit @ self.ds(j, at)[0], d_t
 
     # ---------------------------------------------------------------- result
     def gradient(self) -> np.ndarray:
