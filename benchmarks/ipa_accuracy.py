@@ -1,6 +1,7 @@
 """IPA against central finite differences on the 50 random pairs of tests/test_ipa.py:
 share of coordinates within 1e-3 (in all and per trajectory family), median and worst error,
-for the exact and thesis forms, with the adjoint sweep (the default) or the forward one.
+for the exact and thesis forms, with the adjoint sweep (the default) or the forward one, and
+the largest difference between the two sweeps' gradients (relative to the largest entry).
 
     python benchmarks/ipa_accuracy.py [--close-pass C] [--sweep adjoint|forward]       (about 1-2 minutes)
 
@@ -31,11 +32,15 @@ def main(argv=None) -> int:
     parser.add_argument("--sweep", choices=ipa.SWEEPS, default="adjoint")
     args = parser.parse_args(argv)
     ipa.CLOSE_PASS = args.close_pass
-    exact, thesis, family = [], [], []
+    exact, thesis, family, between = [], [], [], 0.0
+    other = next(sweep for sweep in ipa.SWEEPS if sweep != args.sweep)
     for mission in _pairs():
         fd = _finite_differences(mission)
-        exact.append(_relative(simulate_with_gradient(mission, sweep=args.sweep)[1].gradient(), fd))
-        thesis.append(_relative(simulate_with_gradient(mission, exact=False, sweep=args.sweep)[1].gradient(), fd))
+        for form, errors in ((True, exact), (False, thesis)):
+            g = simulate_with_gradient(mission, exact=form, sweep=args.sweep)[1].gradient()
+            errors.append(_relative(g, fd))
+            h = simulate_with_gradient(mission, exact=form, sweep=other)[1].gradient()
+            between = max(between, float(np.abs(g - h).max() / np.abs(h).max()))
         family += [a.motion.kind for a in mission.agents for _ in agent_theta(a)]
     family = np.array(family)
     for name, errors in (("exact", np.concatenate(exact)), ("thesis (A.31)", np.concatenate(thesis))):
@@ -44,6 +49,7 @@ def main(argv=None) -> int:
         for kind in sorted(set(family)):
             part = errors[family == kind]
             print(f"  {kind:12s} {part.size} coordinates: {np.mean(part <= 1e-3):.1%} within 1e-3")
+    print(f"{args.sweep} against {other} sweep, both forms: largest difference {between:.1e} of the largest entry")
     return 0
 
 
