@@ -419,7 +419,7 @@ def _optimize(args: argparse.Namespace) -> int:
         result.summary["optimize"] = {
             "family": args.family, "iterations": len(found.history),
             "best_iteration": found.best_iteration, "stopped": found.stopped,
-            "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa,
+            "J_start": found.J_start, "J_best": found.J_best, "ipa": args.ipa, "sweep": args.sweep,
             "aim": args.aim or DEFAULT_AIM[args.family], "wall_time_s": wall}
         if args.family == "ellipses":
             result.summary["optimize"]["ellipses"] = list(count) if search else count

@@ -213,11 +213,11 @@ class AdjointIPAEstimator(PathGradient):
         blocks = [[(t, G, None) for t, G in deeper] for deeper in self._deeper]  # (times, G, phase or None)
         # every event's positions and velocities, one evaluation per agent; tau' weights G there
         jumps = [item for item in self._tape if isinstance(item, _Jump)]
-        times = np.array([jump.event.time for jump in jumps])
-        positions = np.stack([motion.position(times) for motion in s.motions], axis=1)  # (events, N, 2)
+        event_times = np.array([jump.event.time for jump in jumps])
+        positions = np.stack([motion.position(event_times) for motion in s.motions], axis=1)  # (events, N, 2)
         guarded = {jump.agent for jump in jumps if jump.agent is not None}
-        velocities = {j: s.motions[j].velocity(times) for j in guarded}
-        at_events = {j: (np.zeros((times.size, 2)), s.motions[j].phase(times)) for j in guarded}
+        velocities = {j: s.motions[j].velocity(event_times) for j in guarded}
+        at_events = {j: (np.zeros((event_times.size, 2)), s.motions[j].phase(event_times)) for j in guarded}
         e = len(jumps)
         carry = 0.0  # beta handed back by an induced xi+
         for item in reversed(self._tape):
@@ -266,10 +266,13 @@ class AdjointIPAEstimator(PathGradient):
                     k = s.mu[event.target, j] / s.r[event.target, j]
                     at_events[j][0][e] += beta * k * unit / (-k * d_t - item.slope)
         for j, (G, phase) in at_events.items():
-            blocks[j].append((times, G, phase))
+            blocks[j].append((event_times, G, phase))
         grad = np.zeros(self.P)
         for j, (motion, sl) in enumerate(zip(s.motions, self.slices)):
             if sl is None:
+                continue
+            if not blocks[j]:  # no stretch of any mode was recorded (an empty run)
+                grad[sl] = motion.penalty_gradient()
                 continue
             kept = [b for b in blocks[j] if b[2] is not None]
             fresh = [b for b in blocks[j] if b[2] is None]

@@ -192,6 +192,7 @@ def test_optimize_cli_writes_a_mission_that_simulate_replays(tmp_path, capsys):
     assert len(history) == 1 + 3
     summary = json.loads((out / "summary.json").read_text())
     assert summary["optimize"]["iterations"] == 3
+    assert summary["optimize"]["ipa"] == "exact" and summary["optimize"]["sweep"] == "adjoint"  # the defaults
     assert summary["J"] <= summary["optimize"]["J_start"]
     optimized = load_mission(out / "optimized.toml")
     assert optimized.seed == 3
