@@ -1,6 +1,7 @@
 """What one evaluation of a curve's phase rho(t) and of ds/dTheta costs, per call and per node,
 for the two curves of benchmarks/bench_ipa.py: why batching or re-meshing the gradient's nodes
-does not pay (docs/ipa.md, "Cost").
+does not pay (docs/ipa.md, "Cost"); and what building a curve's dS/dTheta table costs, once
+per curve and run (median of 30 builds).
 
     python benchmarks/ipa_cost_per_call.py
 
@@ -10,6 +11,7 @@ sorted times (19140: the objective's nodes of a whole Case II run).
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_ipa import curve_mission  # noqa: E402
 from models.harvesting import HarvestingSystem  # noqa: E402
+from models.motion import CurveMotion  # noqa: E402
 
 
 def main() -> int:
@@ -40,6 +43,14 @@ def main() -> int:
             end = time.perf_counter()
             print(f"{type(motion.shape).__name__:14s} {n:6d} {1e6 * (middle - start) / repeats:12.1f} "
                   f"{1e6 * (end - middle) / repeats:10.1f}")
+    for motion in system.motions:
+        builds = []
+        for _ in range(30):
+            fresh = CurveMotion(motion.shape, motion.speed)
+            start = time.perf_counter()
+            fresh.length_gradient  # builds the dS/dTheta table
+            builds.append(time.perf_counter() - start)
+        print(f"{type(motion.shape).__name__:14s} dS/dTheta table: {1e3 * statistics.median(builds):.2f} ms")
     return 0
 
 
