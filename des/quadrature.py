@@ -158,12 +158,10 @@ class CellTable:
         each point: the weights are summed per cell (first over runs of points in one cell, as
         times along a path come), then met with the cells' coefficients."""
         k, basis = located
-        cells, m = self.half.size, basis.shape[1]
-        starts = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1])))
-        runs = np.add.reduceat(c[:, None] * basis, starts, axis=0)  # (runs, m)
-        per_cell = np.bincount((k[starts, None] * m + np.arange(m)).ravel(), weights=runs.ravel(), minlength=cells * m)
-        return (np.bincount(k, weights=c, minlength=cells) @ self.at_edges[:-1].reshape(cells, -1)
-                + per_cell @ self._integral.reshape(cells * m, -1)).reshape(self.at_edges.shape[1:])
+        cells = self.half.size
+        per_cell, per = _cell_sums(k, basis, c, cells)
+        return (per @ self.at_edges[:-1].reshape(cells, -1)
+                + per_cell.ravel() @ self._integral.reshape(per_cell.size, -1)).reshape(self.at_edges.shape[1:])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """F(x), shape ``x.shape + tail``."""
@@ -228,13 +226,30 @@ def interpolate(
     short that an end panel rounds to zero width its nodes are one time: there y = 0."""
     values = np.asarray(values, dtype=float)
     edges = _edges(a, b, max_panel, levels)
-    k = cell_of(edges, x, edges.size - 1)
-    half = 0.5 * (edges[k + 1] - edges[k])
-    y = (x - 0.5 * (edges[k] + edges[k + 1])) / np.where(half > 0.0, half, np.inf)  # 0 at zero width
+    k, y = _on_panels(edges, x)
     cells, which = np.unique(k, return_inverse=True)
     f = values.reshape((edges.size - 1, order) + values.shape[1:])[cells]
     coef = np.einsum("ml,cl...->cm...", _to_legendre(order), f)
     return np.einsum("nm,nm...->n...", legendre_basis(y, order - 1), coef[which])
+
+
+def _on_panels(edges: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The panel of ``edges`` holding each x and x's coordinate in [-1, 1] there (0 on a panel
+    of zero width, where every point is one time)."""
+    k = cell_of(edges, x, edges.size - 1)
+    half = 0.5 * (edges[k + 1] - edges[k])
+    return k, (x - 0.5 * (edges[k] + edges[k + 1])) / np.where(half > 0.0, half, np.inf)
+
+
+def _cell_sums(k: np.ndarray, basis: np.ndarray, c: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """sum_n c_n basis_n (cells, m) and sum_n c_n (cells,) over the points n in each cell (points
+    ``k`` with their Legendre ``basis``), first over runs of points in one cell, as times along
+    a path come."""
+    m = basis.shape[1]
+    starts = np.flatnonzero(np.diff(k, prepend=-1))  # where a run begins (none without points)
+    runs = np.add.reduceat(c[:, None] * basis, starts, axis=0)  # (runs, m)
+    per_cell = np.bincount((k[starts, None] * m + np.arange(m)).ravel(), weights=runs.ravel(), minlength=cells * m)
+    return per_cell.reshape(cells, m), np.bincount(k, weights=c, minlength=cells)
 
 
 ADAPTIVE_TOL = 1e-11  # the last two Legendre coefficients of a panel, relative to the integrand
@@ -345,11 +360,8 @@ def running_adjoint(edges: np.ndarray, omega: np.ndarray, ts: np.ndarray, order:
     G^T sum_{k: c(k) = p} omega_k B_k)."""
     _, w = _reference(order)
     half = 0.5 * np.diff(edges)
-    k = cell_of(edges, ts, half.size)
-    basis = legendre_basis((ts - (edges[k] + half[k])) / np.where(half[k] > 0.0, half[k], np.inf), order)
-    own = np.zeros((half.size, order + 1))
-    np.add.at(own, k, omega[:, None] * basis)
-    per_panel = np.bincount(k, weights=omega, minlength=half.size)
+    k, y = _on_panels(edges, ts)
+    own, per_panel = _cell_sums(k, legendre_basis(y, order), omega, half.size)
     later = per_panel[::-1].cumsum()[::-1] - per_panel  # sum of omega over the panels after p
     return half[:, None] * (later[:, None] * w + own @ _integral_coefficients(order))
 

@@ -123,7 +123,7 @@ class Motion(ABC):
         """sum_n G[n] . ds(t_n)/dTheta_j for weights G (n, 2), shape (len(parameters),): what a
         reverse-mode gradient (:mod:`policies.ipa_adjoint`) contracts ds/dTheta with (``phase``:
         :meth:`join_phases` of the times' :meth:`phase` s, if kept)."""
-        return G.ravel() @ self.dposition(t, exact).reshape(2 * np.size(t), -1)
+        return G.ravel() @ self.dposition(t, exact).reshape(2 * np.size(t), len(self.parameters))
 
     def phase(self, t: np.ndarray) -> object:
         """What :meth:`dposition_weighted` can reuse of the times t later, cheap to take while
@@ -666,6 +666,8 @@ class CurveMotion(Motion):
         key = t.tobytes() + bytes(str(t.shape), "ascii")
         if key in self._rho_memo:
             return self._rho_memo[key]
+        if t.size == 0:  # nothing to solve (a run without events asks for none)
+            return np.empty(t.shape), (np.empty(0, int), np.empty((0, self._arc.order + 1)))
         if t.size == 1 and float(t.flat[0]) >= 0.0:
             return self._memoize(key, *self._phase_one(float(t.flat[0]), t.shape))
         s = np.mod(self.speed * t, self.length)

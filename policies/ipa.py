@@ -359,7 +359,7 @@ class IPAEstimator(PathGradient):
 
     # ---------------------------------------------------------------- at events
     def on_event(self, event: Event, view: HarvestingView) -> None:
-        s, t = self.system, event.time
+        t = event.time
         new = view.mode
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)

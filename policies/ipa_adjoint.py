@@ -47,12 +47,16 @@ from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _on_finer
 @dataclass
 class _Flow:
     """One flow's increment over a mode, k int_a^t grad d . s'_agent, as the sweep needs it:
-    whose lambda it feeds at the mode's end (``ends``: (X rows, Z cells, Y rows) with signs),
-    its weights at the nodes, and the refined panels with grad d at their points."""
+    the states it moves (a collection adds it to X'_i and takes it from Z'_i,agent; a delivery
+    adds it to Z'_rows,agent and takes it from Y'_rows), its weights at the nodes, and the
+    refined panels with grad d at their points."""
 
     agent: int
     k: float
-    ends: tuple[np.ndarray, np.ndarray, np.ndarray]  # +1/-1 on lambda_X (M,), lambda_Z (M, N), lambda_Y (M,)
+    x_rows: np.ndarray  # X' rows the increment is added to
+    z_rows: np.ndarray  # Z'[., agent] rows it moves, by z_sign
+    z_sign: float
+    y_rows: np.ndarray  # Y' rows it is taken from
     omega: np.ndarray  # (n,) weights on the increment at the nodes
     edges: np.ndarray
     times: np.ndarray | None  # (panels * order,) of refined panels; None: the mode's nodes
@@ -130,20 +134,17 @@ class AdjointIPAEstimator(PathGradient):
             c = int(mode.connected[i])
             if mode.empty[i] or self.slices[c] is None:
                 continue
-            ends = (np.zeros(M), np.zeros((M, N)), np.zeros(M))
-            ends[0][i], ends[1][i, c] = 1.0, -1.0
             omega = c1 * a[i] * w + c4 * a[i] * w * Q(i) - (c4 * a[i] * w * QB[c] if QB is not None else 0.0)
-            flows.append(self._flow(seg, c, s.w[i], s.mu[i, c] / s.r[i, c], ends, omega))
+            rows = np.array([i])
+            flows.append(self._flow(seg, c, s.w[i], s.mu[i, c] / s.r[i, c], (rows, rows, -1.0, rows[:0]), omega))
         if s.delivers:
             for j in np.flatnonzero(mode.at_base):
                 rows = np.flatnonzero(mode.z_positive[:, j])
                 if rows.size == 0 or self.slices[j] is None:
                     continue
-                ends = (np.zeros(M), np.zeros((M, N)), np.zeros(M))
-                ends[1][rows, j], ends[2][rows] = 1.0, -1.0
                 alpha = a[rows].sum()
                 omega = (c4 * alpha * w * QB[j] if QB is not None else 0.0) - c2 * alpha * w
-                flows.append(self._flow(seg, int(j), s.wB, s.beta[j] / s.rB[j], ends, omega))
+                flows.append(self._flow(seg, int(j), s.wB, s.beta[j] / s.rB[j], (rows[:0], rows, 1.0, rows), omega))
         idle = self._idle(seg)
         if idle:
             levels = self._idling_levels(seg, idle)
@@ -159,9 +160,10 @@ class AdjointIPAEstimator(PathGradient):
         self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end, at_nodes, phases))
 
     def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float,
-              ends: tuple[np.ndarray, np.ndarray, np.ndarray], omega: np.ndarray) -> _Flow:
+              moves: tuple[np.ndarray, np.ndarray, float, np.ndarray], omega: np.ndarray) -> _Flow:
         """The panels on which grad d . s'_j towards ``target`` is resolved over the segment,
-        judged by (grad d, d-dot) at the forward run's tolerance, and grad d at their points."""
+        judged by (grad d, d-dot) at the forward run's tolerance, and grad d at their points
+        (``moves``: the states the increment moves, as :class:`_Flow` keeps them)."""
         motion = self.system.motions[j]
 
         def direction(u: np.ndarray, S: np.ndarray | None = None) -> np.ndarray:
@@ -175,7 +177,7 @@ class AdjointIPAEstimator(PathGradient):
             values, direction, seg.start, seg.end, QUAD_PANEL, **self._pass_grading(j, seg, target, dist))
         # on refined panels, new times: their phase is solved with the others' at the end
         times = quadrature.panel_points(edges).ravel() if refined else None
-        return _Flow(j, k, ends, omega, edges, times, vals.reshape(-1, 3)[:, :2])
+        return _Flow(j, k, *moves, omega, edges, times, vals.reshape(-1, 3)[:, :2])
 
     def on_event(self, event: Event, view: HarvestingView) -> None:
         s, t, i, j, kind = self.system, event.time, event.target, event.agent, event.kind
@@ -223,9 +225,9 @@ class AdjointIPAEstimator(PathGradient):
         for item in reversed(self._tape):
             if isinstance(item, _Mode):
                 at_nodes = dict(item.at_nodes)  # the tape stays as recorded: gradient() may be asked again
-                for f in item.flows:
-                    eX, eZ, eY = f.ends
-                    omega = np.append(f.omega, eX @ lam_X + (eZ * lam_Z).sum() + eY @ lam_Y)
+                for f in item.flows:  # lambda(end) . (the states the increment moves)
+                    end = lam_X[f.x_rows].sum() + f.z_sign * lam_Z[f.z_rows, f.agent].sum() - lam_Y[f.y_rows].sum()
+                    omega = np.append(f.omega, end)
                     W = quadrature.running_adjoint(f.edges, omega, np.append(item.nodes, item.end))
                     G = (f.k * W.ravel())[:, None] * f.unit
                     if f.times is None:

@@ -103,3 +103,23 @@ def test_an_unknown_sweep_is_refused():
     with pytest.raises(ValueError, match="sweep"):
         simulate_with_gradient(load_example("chapter3-case1.toml"), sweep="sideways")
 
+
+
+@pytest.mark.parametrize("motion", [
+    {"kind": "ellipse", "center": [5, 5], "axes": [1.0, 0.8], "orientation": 0.3},
+    {"kind": "ellipses", "ellipses": [{"center": [5, 5], "axes": [1.0, 0.8], "orientation": 0.3}]},
+])
+def test_a_run_without_events_has_the_forward_gradient(motion):
+    # no event at all (the queue starts full, the path meets no disk): the sweep evaluates
+    # the motions at no time, which every motion must answer with empty arrays
+    from models.mission import mission_from_dict
+    mission = mission_from_dict({
+        "kind": "harvesting", "horizon": 0.25, "space": [[0, 10], [0, 10]],
+        "base": {"position": [1, 1], "range": 0.3},
+        "targets": [{"position": [9, 9], "range": 0.3, "collect_rate": 5.0, "initial": 1.0,
+                     "arrival": {"kind": "constant", "rate": 0.5}}],
+        "agents": [{"deliver_rate": 5.0, "motion": motion}]})
+    run, adjoint = simulate_with_gradient(mission)
+    forward = simulate_with_gradient(mission, sweep="forward")[1].gradient()
+    assert len(run.events) == 0 and np.abs(forward).max() > 0.0
+    assert np.abs(adjoint.gradient() - forward).max() <= 1e-12 * np.abs(forward).max()
