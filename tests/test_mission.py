@@ -307,14 +307,20 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
     return agent
 
 
+def _valid(data: dict[str, Any]):
+    """The mission of ``data``, skipping the draws whose curve is so small that it would be
+    flown over 1e6 laps (refused, as BAD_CASES shows)."""
+    try:
+        return mission_from_dict(data)
+    except MissionError as exc:
+        assume("laps, more than" not in exc.problem)
+        raise
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(missions())
 def test_round_trip_through_toml(data: dict[str, Any]) -> None:
-    try:
-        spec = mission_from_dict(data)
-    except MissionError as exc:  # a curve so small that it is flown over 1e6 laps (BAD_CASES)
-        assume("laps, more than" not in exc.problem)
-        raise
+    spec = _valid(data)
     text = dump_toml(spec)
     assert mission_from_dict(tomllib.loads(text)) == spec
     assert mission_from_dict(mission_to_dict(spec)) == spec
@@ -327,7 +333,7 @@ def test_round_trip_through_toml(data: dict[str, Any]) -> None:
 @given(missions())
 def test_round_trip_through_a_file(tmp_path_factory: pytest.TempPathFactory,
                                    data: dict[str, Any]) -> None:
-    spec = mission_from_dict(data)
+    spec = _valid(data)
     path = tmp_path_factory.mktemp("rt") / "generated.toml"
     path.write_text(dump_toml(spec), encoding="utf-8")
     loaded = load_mission(path)
