@@ -34,6 +34,7 @@ IPA_FORMS = ("exact", "thesis")
 SWEEPS = ("adjoint", "forward")  # policies.ipa.SWEEPS, without importing the IPA modules
 FAMILIES = ("ellipse", "fourier", "ellipses")
 AIMS = ("centroid", "farthest")
+REFINERS = ("none", "2opt", "2opt-oropt")
 ACTIVE_SETS = ("lemma", "exact")
 TREES = ("hops", "visits")
 HEADING_SETS = ("active", "all")
@@ -112,9 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="re-solve at events (default) or every --period time units")
     crh.add_argument("--period", type=_positive_float, metavar="P",
                      help="re-solve period of --replan time (required there)")
-    crh.add_argument("--refine", choices=("none", "2opt"),
-                     help="reward-to-go tours: greedy (none, default) or improved by 2-opt "
-                     "(thesis 5.1.1)")
+    crh.add_argument("--refine", choices=REFINERS,
+                     help="reward-to-go tours: greedy (none, default), improved by 2-opt "
+                     "(thesis 5.1.1), or by 2-opt and Or-opt alternated (2opt-oropt)")
     crh.add_argument("--active", choices=ACTIVE_SETS,
                      help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
                      "exactly by their definition (2.19)")

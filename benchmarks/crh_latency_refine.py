@@ -1,6 +1,8 @@
 """Which reward-to-go refinement shortens table-2.1's tours, side by side in one run: the
 greedy tours (2.25)-(2.27) as the thesis, improved by 2-opt on their travel cost (``refine =
-"2opt"``, the table's refined columns), or improved by 2-opt on the sum of collection times
+"2opt"``, the table's refined columns), by 2-opt and Or-opt alternated on it (``refine =
+"2opt-oropt"``: a better estimate of the tour's travel cost, thesis 5.1.1's "heuristic
+methods"), or improved by 2-opt on the sum of collection times
 (:func:`policies.tsp_reference.latency_two_opt`). In the TSP use every rate lambda_i / D_i is
 equal, so a path's reward (2.29) is linear in that sum: the last variant refines the
 reward-to-go on the reward itself. For each, the best of the 2- and 3-step full-information
@@ -25,7 +27,8 @@ from models.tsplib import collection_times, distance_matrix, read_tour, read_tsp
 from policies.crh import Crh, Planner  # noqa: E402
 from policies.tsp_reference import latency_two_opt  # noqa: E402
 
-VARIANTS = ("greedy", "2opt", "latency")
+VARIANTS = ("greedy", "2opt", "2opt-oropt", "latency")
+REFINE = {"greedy": "none", "2opt": "2opt", "2opt-oropt": "2opt-oropt"}
 
 
 class LatencyPlanner(Planner):
@@ -49,7 +52,7 @@ def best_tour(instance, variant: str) -> tuple[float, float]:
         if variant == "latency":
             tour, _ = crh_tour(instance, lookahead, policy=LatencyCrh)
         else:
-            tour, _ = crh_tour(instance, lookahead, refine="2opt" if variant == "2opt" else "none")
+            tour, _ = crh_tour(instance, lookahead, refine=REFINE[variant])
         out.append((tour_length(D, tour), float(collection_times(E, tour).sum())))
     return min(length for length, _ in out), min(tau for _, tau in out)
 
@@ -59,7 +62,7 @@ def main(argv=None) -> int:
     parser.add_argument("--instances", nargs="*", default=list(TABLE_2_1_INSTANCES))
     args = parser.parse_args(argv)
     errors = {v: [] for v in VARIANTS}
-    print(f"{'instance':10}" + "".join(f"{v + ' error':>16}{v + ' sum tau':>16}" for v in VARIANTS))
+    print(f"{'instance':10}" + "".join(f"{v + ' error':>18}{v + ' sum tau':>20}" for v in VARIANTS))
     for name in args.instances:
         instance = read_tsp(tsplib_dir() / f"{name}.tsp")
         opt_file = tsplib_dir() / f"{name}.opt.tour"  # the optimum as table-2.1 measures it
@@ -69,7 +72,7 @@ def main(argv=None) -> int:
         for v in VARIANTS:
             length, tau = best_tour(instance, v)
             errors[v].append(100.0 * (length - optimal) / optimal)
-            line += f"{errors[v][-1]:15.1f}%{tau:16.0f}"
+            line += f"{errors[v][-1]:17.1f}%{tau:20.0f}"
         print(line, flush=True)
     print("mean error: " + ", ".join(f"{v} {np.mean(errors[v]):.2f}%" for v in VARIANTS))
     return 0

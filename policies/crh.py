@@ -9,7 +9,8 @@ agent's greedy travel-cost tour (2.25)-(2.28) over its relative-proximity partit
 ``lookahead`` levels of the look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step
 controller (2.32)).
 With ``refine = "2opt"`` each greedy tour is improved by 2-opt on its travel cost before it is
-scored (the better reward-to-go estimate the thesis suggests in 5.1.1). Beyond the thesis,
+scored (the better reward-to-go estimate the thesis suggests in 5.1.1; ``"2opt-oropt"`` adds
+Or-opt moves). Beyond the thesis,
 ``tree = "visits"`` makes each look-ahead level run to the next collection, ``headings = "all"``
 branches over every open target, and a bound prunes subtrees that cannot change the decision.
 
@@ -44,11 +45,13 @@ from policies.crh_terms import (
     partition,
     planning_horizon,
     sparsity,
+    two_opt_or_opt_path,
     two_opt_path,
 )
 
 REPLAN_MODES = ("event", "time")
-REFINE_MODES = ("none", "2opt")
+REFINERS = {"none": lambda C, order: order, "2opt": two_opt_path,
+            "2opt-oropt": two_opt_or_opt_path}
 TREES = ("hops", "visits")
 HEADING_SETS = ("active", "all")
 SENSED_MODES = ("replan", "wait")
@@ -64,7 +67,8 @@ class CrhParams:
     """``lookahead`` K of Algorithm 2; ``gamma`` and ``neighbours`` (K nearest targets) of the
     sparsity factor (2.17); ``delta`` (Delta) and ``b`` of the relative proximity (2.9)-(2.11);
     ``replan`` "event" (default) or "time" with its ``period``; ``refine`` "none" (the greedy
-    tours (2.25)-(2.27)) or "2opt" (those tours improved by 2-opt, thesis 5.1.1); ``active``
+    tours (2.25)-(2.27)), "2opt" (those tours improved by 2-opt, thesis 5.1.1) or "2opt-oropt"
+    (by 2-opt and Or-opt alternated, a stronger estimate of the same kind); ``active``
     "lemma" (the active sets by Lemma 2.1 (2.23), as the thesis) or "exact" (by their
     definition (2.19), the lower envelope of the travel costs on F_j); ``tree`` "hops" (a
     look-ahead level moves the agents H_k toward their headings, Algorithm 2, as the thesis) or
@@ -100,8 +104,8 @@ class CrhParams:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
         if self.replan not in REPLAN_MODES:
             raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
-        if self.refine not in REFINE_MODES:
-            raise ValueError(f"refine: must be one of {REFINE_MODES}, got {self.refine!r}")
+        if self.refine not in REFINERS:
+            raise ValueError(f"refine: must be one of {tuple(REFINERS)}, got {self.refine!r}")
         if self.active not in ACTIVE_SETS:
             raise ValueError(f"active: must be one of {tuple(ACTIVE_SETS)}, got {self.active!r}")
         if self.tree not in TREES:
@@ -196,7 +200,7 @@ class Planner:
 
     def tour(self, first: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Greedy travel-cost tour (2.26)-(2.27) through ``members`` (a boolean mask) from y_first,
-        improved by 2-opt on the same travel costs when ``refine = "2opt"``: its order and the
+        improved on the same travel costs as ``refine`` says: its order and the
         cumulative leg lengths from y_first (each leg ends at the capture circle of its
         target)."""
         key = (first, members.tobytes())
@@ -218,9 +222,9 @@ class Planner:
         return out
 
     def refined(self, order: np.ndarray) -> np.ndarray:
-        """A greedy tour's order as the reward-to-go uses it: itself, or improved by 2-opt on the
-        travel costs with ``refine = "2opt"`` (a subclass may refine it otherwise)."""
-        return two_opt_path(self.cost, order) if self.p.refine == "2opt" else order
+        """A greedy tour's order as the reward-to-go uses it: itself, or improved on the travel
+        costs by :data:`REFINERS` [``refine``] (a subclass may refine it otherwise)."""
+        return REFINERS[self.p.refine](self.cost, order)
 
     def aggregate(self, t: float, P: np.ndarray, open_mask: np.ndarray) -> float:
         """J_A (2.29) at time t with the agents at P: each working agent's greedy tour over its

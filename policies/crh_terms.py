@@ -182,3 +182,59 @@ def two_opt_path(C: np.ndarray, order: np.ndarray) -> np.ndarray:
         if not gain[a, b] > 1e-12 * pf[-1]:
             return o
         o[a + 1:b + 1] = o[a + 1:b + 1][::-1]
+
+
+def or_opt_path(C: np.ndarray, order: np.ndarray, longest: int = 3) -> np.ndarray:
+    """Or-opt refinement of an open path (a further tour estimate of the kind thesis 5.1.1
+    suggests): move the run of 1 to ``longest`` consecutive nodes, forward or reversed, whose
+    move elsewhere in the path lowers its total cost sum C[a, b] the most, until no move does
+    (a local optimum). The first node stays first; a run may move to the open end. C may be
+    asymmetric: a reversed run is priced with its backward legs. All moves of a run length are
+    priced at once: removing run i..e saves C[o_{i-1}, o_i] + C[o_e, o_{e+1}] - C[o_{i-1},
+    o_{e+1}], inserting it between o_k and o_{k+1} (k outside i-1..e) costs C[o_k, head] +
+    C[tail, o_{k+1}] - C[o_k, o_{k+1}] (the terms with o_{k+1} dropped at the open end)."""
+    o = np.array(order)
+    L = len(o)
+    k = np.arange(L)[None, :]
+    while True:
+        S = C[np.ix_(o, o)]
+        forward, backward = np.diagonal(S, 1), np.diagonal(S, -1)
+        pf = np.concatenate(([0.0], np.cumsum(forward)))
+        pb = np.concatenate(([0.0], np.cumsum(backward)))
+        nxt = np.minimum(k + 1, L - 1)
+        closes = k + 1 < L
+        edge = np.where(closes, S[k, nxt], 0.0)  # the leg o_k -> o_{k+1} the run goes into
+        best, move = 1e-12 * pf[-1], None
+        for s in range(1, min(longest, L - 2) + 1):
+            i = np.arange(1, L - s + 1)[:, None]
+            e = i + s - 1
+            after = np.minimum(e + 1, L - 1)
+            saved = np.where(e + 1 < L, S[i - 1, i] + S[e, after] - S[i - 1, after], S[i - 1, i])
+            outside = (k < i - 1) | (k > e)
+            flips = (False, True) if s > 1 else (False,)
+            for flip in flips:
+                head, tail = (e, i) if flip else (i, e)
+                inner = (pb[e] - pb[i]) - (pf[e] - pf[i]) if flip else 0.0
+                cost = S[k, head] + np.where(closes, S[tail, nxt], 0.0) - edge + inner
+                gain = np.where(outside, saved - cost, -np.inf)
+                a, b = np.unravel_index(int(np.argmax(gain)), gain.shape)
+                if gain[a, b] > best:
+                    best, move = gain[a, b], (int(i[a, 0]), s, int(b), flip)
+        if move is None:
+            return o
+        start, s, at, flip = move
+        run = o[start:start + s][::-1] if flip else o[start:start + s]
+        rest = np.delete(o, np.arange(start, start + s))
+        at = at if at < start else at - s  # o_k's place in the rest
+        o = np.concatenate((rest[:at + 1], run, rest[at + 1:]))
+
+
+def two_opt_or_opt_path(C: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """2-opt and Or-opt alternated (:func:`two_opt_path`, :func:`or_opt_path`) until neither
+    lowers the path's cost: a local optimum of both."""
+    o = two_opt_path(C, order)
+    while True:
+        moved = or_opt_path(C, o)
+        if np.array_equal(moved, o):
+            return o
+        o = two_opt_path(C, moved)

@@ -379,7 +379,7 @@ def test_the_parser_choices_are_the_library_s():
     from policies import crh, optimize
 
     assert cli.FAMILIES == optimize.FAMILIES and cli.AIMS == optimize.AIMS
-    assert cli.ACTIVE_SETS == tuple(crh.ACTIVE_SETS)
+    assert cli.ACTIVE_SETS == tuple(crh.ACTIVE_SETS) and cli.REFINERS == tuple(crh.REFINERS)
     assert cli.TREES == crh.TREES and cli.HEADING_SETS == crh.HEADING_SETS
     assert cli.SENSED_MODES == crh.SENSED_MODES and cli.ACTION_HORIZONS == crh.ACTION_HORIZONS
 

@@ -14,7 +14,7 @@ from analysis.experiments import get
 from analysis.experiments_lookahead import reward_mission, table_2_3_missions
 from models.mrcp import MrcpSystem, MrcpView, run_mrcp
 from policies.crh import Crh, CrhParams, Planner
-from policies.crh_terms import two_opt_path
+from policies.crh_terms import or_opt_path, two_opt_or_opt_path, two_opt_path
 from policies.mrcp_optimum import optimal_order, optimal_team, order_reward
 
 
@@ -112,22 +112,54 @@ def test_two_opt_path_is_a_local_optimum_never_worse_than_its_start(L, seed):
             assert path_cost(C, q) >= path_cost(C, o) - 1e-9
 
 
+
+def or_opt_moves(o, longest=3):
+    """Every Or-opt move of the open path o, by brute force: a run of 1..longest nodes after
+    the first, forward or reversed, put after another node of the rest."""
+    L = len(o)
+    for s in range(1, longest + 1):
+        for i in range(1, L - s + 1):
+            rest = np.delete(o, np.arange(i, i + s))
+            for run in (o[i:i + s], o[i:i + s][::-1]):
+                for at in range(len(rest)):
+                    yield np.concatenate((rest[:at + 1], run, rest[at + 1:]))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 9), st.integers(0, 2**32 - 1))
+def test_or_opt_path_is_a_local_optimum_never_worse_than_its_start(L, seed):
+    """Asymmetric costs: Or-opt keeps the first node, returns a permutation no costlier than its
+    start, and no move of a run of up to 3 nodes lowers it (brute force); the alternation with
+    2-opt is a local optimum of both."""
+    rng = np.random.default_rng(seed)
+    C = rng.uniform(0, 10, (L, L))
+    start = np.concatenate(([0], rng.permutation(np.arange(1, L))))
+    for refine in (or_opt_path, two_opt_or_opt_path):
+        o = refine(C, start)
+        assert o[0] == 0 and sorted(o.tolist()) == list(range(L))
+        assert path_cost(C, o) <= path_cost(C, start) + 1e-12
+        assert min((path_cost(C, q) for q in or_opt_moves(o)), default=np.inf) >= path_cost(C, o) - 1e-9
+    assert np.array_equal(two_opt_path(C, o), o)
+
 def test_refined_reward_to_go_tours_cost_no_more_than_the_greedy_ones():
-    """On a 25-target mission, every tour the 2-opt planner scores has a travel cost at most
-    the greedy tour's (same first target, same members)."""
+    """On a 25-target mission, every tour the 2-opt and the 2-opt + Or-opt planners score has
+    a travel cost at most the greedy tour's (same first target, same members)."""
     Y = np.random.default_rng(11).uniform(0, 300, (25, 2))
     mission = reward_mission(Y, np.full(25, 5.0), 300.0, 2, "check")
     view = MrcpView(MrcpSystem(mission, 0))
-    greedy, refined = Planner(CrhParams()), Planner(CrhParams(refine="2opt"))
-    for planner in (greedy, refined):
+    greedy = Planner(CrhParams())
+    refined = [Planner(CrhParams(refine=mode)) for mode in ("2opt", "2opt-oropt")]
+    for planner in (greedy, *refined):
         planner.load(view)
     rng = np.random.default_rng(3)
     for _ in range(20):
         members = rng.random(25) < 0.6
         first = int(rng.choice(np.flatnonzero(members)))
-        g, r = greedy.tour(first, members)[0], refined.tour(first, members)[0]
-        assert r[0] == g[0] == first and sorted(r) == sorted(g)
-        assert path_cost(refined.cost, r) <= path_cost(greedy.cost, g) + 1e-9
+        g = greedy.tour(first, members)[0]
+        for planner in refined:
+            r = planner.tour(first, members)[0]
+            assert r[0] == g[0] == first and sorted(r) == sorted(g)
+            assert path_cost(planner.cost, r) <= path_cost(greedy.cost, g) + 1e-9
 
 
 def test_refine_is_checked_and_runs_end_to_end():
