@@ -7,7 +7,8 @@ methods"), or improved by 2-opt on the sum of collection times
 equal, so a path's reward (2.29) is linear in that sum: the last variant refines the
 reward-to-go on the reward itself. For each, the best of the 2- and 3-step full-information
 tours: its error against the optimum and the smallest sum of collection times (unrounded
-Euclidean, the `sum_tau_*` columns of table-2.1).
+Euclidean, the `sum_tau_*` columns of table-2.1), and at the end each variant's run time as a
+ratio to the greedy one's (all timed in this run).
 
     python benchmarks/crh_latency_refine.py [--instances att48 eil51 ...]
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +64,7 @@ def main(argv=None) -> int:
     parser.add_argument("--instances", nargs="*", default=list(TABLE_2_1_INSTANCES))
     args = parser.parse_args(argv)
     errors = {v: [] for v in VARIANTS}
+    seconds = dict.fromkeys(VARIANTS, 0.0)
     print(f"{'instance':10}" + "".join(f"{v + ' error':>18}{v + ' sum tau':>20}" for v in VARIANTS))
     for name in args.instances:
         instance = read_tsp(tsplib_dir() / f"{name}.tsp")
@@ -70,11 +73,15 @@ def main(argv=None) -> int:
                    if opt_file.is_file() else TSPLIB_OPTIMA[name])
         line = f"{name:10}"
         for v in VARIANTS:
+            started = time.perf_counter()
             length, tau = best_tour(instance, v)
+            seconds[v] += time.perf_counter() - started
             errors[v].append(100.0 * (length - optimal) / optimal)
             line += f"{errors[v][-1]:17.1f}%{tau:20.0f}"
         print(line, flush=True)
     print("mean error: " + ", ".join(f"{v} {np.mean(errors[v]):.2f}%" for v in VARIANTS))
+    print("run time / greedy's: " + ", ".join(f"{v} {seconds[v] / seconds['greedy']:.2f}"
+                                            for v in VARIANTS))
     return 0
 
 
