@@ -84,9 +84,16 @@ def euclidean(instance: Any) -> np.ndarray:
     return distances(instance.coords, instance.coords)
 
 
-def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[tuple[Any, str]]]:
+TOUR_FIGURES = {"table-2.1-tours.png": ("crh_3step",),
+                "table-2.1-limited-tours.png": ("limited_2step", "limited_3step")}
+"""The figures of table-2.1's tours: the full-information 3-step ones, and the best of the 2-
+and 3-step limited-range ones (the ``limited_range`` column)."""
+
+
+def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[str, tuple[Any, str]]]:
     """Table 2.1's row(s) for one instance: att48 gives an EUC_2D row (the thesis's metric)
-    and an ATT row (TSPLIB's), measured on the same tours."""
+    and an ATT row (TSPLIB's), measured on the same tours; and the run and title of its tour
+    in each of :data:`TOUR_FIGURES`."""
     from models.tsplib import collection_times, distance_matrix, is_closed_tour, read_tour, read_tsp, tour_length
     from policies.tsp_reference import latency_two_opt, nearest_neighbour, two_opt
 
@@ -159,7 +166,12 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], list[t
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
             "thesis_min_error_pct": thesis[4],
         })
-    figures = [(runs["crh_3step"], f"{name}: 3-step, {tour_length(distance_matrix(instance, 'EUC_2D'), tours['crh_3step']):.0f}")]
+    D = distance_matrix(instance, "EUC_2D")
+    figures = {}
+    for figure, keys in TOUR_FIGURES.items():
+        key = min(keys, key=lambda k: tour_length(D, tours[k]))  # the first of equal lengths
+        label = f"{key.split('_')[-1][0]}-step" + (" limited" if key.startswith("limited") else "")
+        figures[figure] = (runs[key], f"{name}: {label}, {tour_length(D, tours[key]):.0f}")
     return rows, figures
 
 
@@ -172,15 +184,16 @@ def table_2_1(out_dir: Path, quick: bool) -> ExperimentOutput:
     folder = tsplib_dir()
     names = TABLE_2_1_INSTANCES[:3] if quick else TABLE_2_1_INSTANCES
     started = time.perf_counter()
-    rows, runs = [], []
+    rows, runs = [], {figure: [] for figure in TOUR_FIGURES}
     for name in names:
         r, f = table_2_1_row(name, folder)
         rows += r
-        runs += f
+        for figure, run in f.items():
+            runs[figure].append(run)
     wall = time.perf_counter() - started
     table = pd.DataFrame(rows)
-    figure = "table-2.1-tours.png"
-    plot_mrcp_trajectories(runs, out_dir / figure)
+    for figure, figure_runs in runs.items():
+        plot_mrcp_trajectories(figure_runs, out_dir / figure)
     euc = table[table["metric"] == "EUC_2D"]
     ours = euc["min_error_pct"]
     theirs = euc["thesis_min_error_pct"]
@@ -207,6 +220,7 @@ def table_2_1(out_dir: Path, quick: bool) -> ExperimentOutput:
     most = with_opt["instance"].iloc[int(np.argmax(latency_longer.to_numpy()))]
     shorter = euc["crh_2opt"] < euc[["crh_2step", "crh_3step"]].min(axis=1)
     traded = int((shorter & (tau_refined > tau_plain)).sum())
+    images = "\n".join(f"![{figure}]({figure})\n" for figure in TOUR_FIGURES)
     body = f"""\
 One agent at speed 1 starts and ends at city 1 (the base); every other city is a target of
 reward 1 with a linear discount (alpha = 1) whose deadline, n times the bounding-box diagonal,
@@ -289,9 +303,10 @@ Wall time of the whole table: {wall:.1f} s.
 
 {markdown_table(table)}
 
-![{figure}]({figure})
-"""
+The full-information 3-step tours, then the limited-range tours of the `limited_range` column:
+
+{images}"""
     main = ["instance", "optimal", "crh_2step", "crh_3step", "limited_range", "min_error_pct", "crh_2opt",
             "limited_range_2opt", "min_error_2opt_pct", "nn_2opt", "sum_tau_optimal", "sum_tau_crh_3step"]
-    return ExperimentOutput(table=table, markdown=body, figures=[figure],
+    return ExperimentOutput(table=table, markdown=body, figures=list(TOUR_FIGURES),
                             report_columns=main + [c for c in table.columns if c.startswith("thesis_")])

@@ -151,7 +151,7 @@ def test_table_2_1_row_relations_on_eil51():
 
     from analysis.experiments_mrcp import table_2_1_row
 
-    (row,), _ = table_2_1_row("eil51", FOLDER)
+    (row,), figures = table_2_1_row("eil51", FOLDER)
     assert list(row)[:6] == ["instance", "optimal", "crh_2step", "crh_3step", "limited_range",
                              "min_error_pct"]  # the leading columns
     optimal = row["optimal"]
@@ -167,3 +167,10 @@ def test_table_2_1_row_relations_on_eil51():
     # the rounded EUC_2D and the unrounded length of a 51-city tour differ by at most 51 / 2,
     # and cutting to an integer takes off less than 1 more
     assert abs(row["min_error_exact_pct"] - row["min_error_pct"]) <= 100 * (51 / 2 + 1) / optimal
+    # each tour figure shows the run of its column
+    D = distance_matrix(read_tsp(FOLDER / "eil51.tsp"), "EUC_2D")
+    for figure, column in (("table-2.1-tours.png", "crh_3step"),
+                           ("table-2.1-limited-tours.png", "limited_range")):
+        run, title = figures[figure]
+        assert tour_length(D, [0] + [i + 1 for i in run.summary["tours"][0]]) == row[column]
+        assert title.endswith(f", {row[column]:.0f}")
