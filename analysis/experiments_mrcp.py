@@ -170,7 +170,8 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[s
     figures = {}
     for figure, keys in TOUR_FIGURES.items():
         key = min(keys, key=lambda k: tour_length(D, tours[k]))  # the first of equal lengths
-        label = f"{key.split('_')[-1][0]}-step" + (" limited" if key.startswith("limited") else "")
+        k, limited = next((k, limited) for run, k, limited, *_ in TABLE_2_1_RUNS if run == key)
+        label = f"{k}-step" + (" limited" if limited else "")
         figures[figure] = (runs[key], f"{name}: {label}, {tour_length(D, tours[key]):.0f}")
     return rows, figures
 
