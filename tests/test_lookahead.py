@@ -112,7 +112,6 @@ def test_two_opt_path_is_a_local_optimum_never_worse_than_its_start(L, seed):
             assert path_cost(C, q) >= path_cost(C, o) - 1e-9
 
 
-
 def or_opt_moves(o, longest=3):
     """Every Or-opt move of the open path o, by brute force: a run of 1..longest nodes after
     the first, forward or reversed, put after another node of the rest."""
@@ -140,6 +139,7 @@ def test_or_opt_path_is_a_local_optimum_never_worse_than_its_start(L, seed):
         assert path_cost(C, o) <= path_cost(C, start) + 1e-12
         assert min((path_cost(C, q) for q in or_opt_moves(o)), default=np.inf) >= path_cost(C, o) - 1e-9
     assert np.array_equal(two_opt_path(C, o), o)
+
 
 def test_refined_reward_to_go_tours_cost_no_more_than_the_greedy_ones():
     """On a 25-target mission, every tour the 2-opt and the 2-opt + Or-opt planners score has
