@@ -27,7 +27,6 @@ from models.tsplib import distance_matrix, read_tsp, tour_length, tsp_mission  #
 from policies.crh import Crh, CrhParams  # noqa: E402
 
 
-
 def timed(mission, **params):
     t0 = time.perf_counter()
     run = run_mrcp(mission, Crh(**{"gamma": 0.0, **params}))
