@@ -162,11 +162,12 @@ def test_refined_reward_to_go_tours_cost_no_more_than_the_greedy_ones():
             assert path_cost(planner.cost, r) <= path_cost(greedy.cost, g) + 1e-9
 
 
-def test_refine_is_checked_and_runs_end_to_end():
+@pytest.mark.parametrize("refine", ["2opt", "2opt-oropt"])
+def test_refine_is_checked_and_runs_end_to_end(refine):
     with pytest.raises(ValueError, match="refine"):
         CrhParams(refine="3opt")
     mission = table_2_3_missions("clustered", 1)[0]
-    s = run_mrcp(mission, Crh(lookahead=1, refine="2opt")).summary
+    s = run_mrcp(mission, Crh(lookahead=1, refine=refine)).summary
     assert s["collected"] == 20 and s["complete"]
 
 
