@@ -154,6 +154,7 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[s
             "nearest_neighbour": tour_length(D, nn), "nn_2opt": tour_length(D, two_opt(D, nn)),
             "metric": metric, "optimal_from": "opt.tour" if opt_file.is_file() else "TSPLIB table",
             "replans_3step": runs["crh_3step"].summary["replans"],
+            "replans_limited_3step": runs["limited_3step"].summary["replans"],
             "replans_2opt_2step": runs["crh_2opt_2step"].summary["replans"],
             "replans_2opt_3step": runs["crh_2opt_3step"].summary["replans"],
             "mission_time_2opt_2step": runs["crh_2opt_2step"].summary["mission_time"],
@@ -162,6 +163,9 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[s
             "optimal_latency_2opt": np.nan if latency_tour is None else tour_length(D, latency_tour),
             "sum_tau_optimal_latency_2opt": sum_tau_latency,
             "wall_time_s": wall,
+            # Section 2.7: the limited-range runs "about an order of magnitude shorter"
+            **{f"wall_time_{kind}_s": sum(runs[f"{kind}_{k}step"].summary["wall_time_s"] for k in (2, 3))
+               for kind in ("crh", "limited")},
             "thesis_optimal": thesis[0], "thesis_crh_2step": thesis[1],
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
             "thesis_min_error_pct": thesis[4],
@@ -300,7 +304,12 @@ its headings for H_k (docs/mrcp.md, "Cycles"). `cycles_broken` counts those deci
 the row's {len(TABLE_2_1_RUNS)} runs (in all: {int(euc["cycles_broken"].sum())}). Runs whose 2-step refined
 controller still made more than 10 times the decisions of the plain 3-step run:
 {", ".join(chatter) or "none"}.
-Wall time of the whole table: {wall:.1f} s.
+Wall time of the whole table: {wall:.1f} s. The limited-range agent's 2- and 3-step runs
+took {euc["wall_time_limited_s"].sum() / euc["wall_time_crh_s"].sum():.2f} times as long as the
+full-information ones (`wall_time_limited_s`, `wall_time_crh_s`; the thesis, Section 2.7:
+"about an order of magnitude shorter"), with {euc["replans_limited_3step"].sum() / euc["replans_3step"].sum():.2f}
+times their decisions at 3 steps (`replans_limited_3step`, `replans_3step`): each newly sensed
+city is an event.
 
 {markdown_table(table)}
 
