@@ -5,10 +5,11 @@ the precision of its coordinates), so that distances tied exactly in the file (i
 eil51, eil76) are no longer tied and the CRH's tie rules (first of equal maxima, the nearest
 target of equal distances) choose otherwise. The tours are measured on the original
 coordinates in the thesis's form (``min_error_exact_pct``: the unrounded Euclidean length cut
-to an integer, the percentage cut to 0.1 and compared with the thesis's). An instance without exact ties keeps its tours; one with them
-shows how far the thesis's number may be a tie rule away from ours. Mathematically tied
-quantities computed along different paths differ in their last bits, so which of them wins is
-an accident of floating point: the thesis's own runs are one such draw. The last columns count
+to an integer, the percentage cut to 0.1 and compared with the thesis's). An instance without
+exact ties keeps its tours; one with them shows how far the thesis's number may be a tie rule
+away from ours. Mathematically tied quantities computed along different paths differ in their
+last bits, so which of them wins is an accident of floating point: the thesis's own runs are
+likely one such draw. The last columns count
 the runs whose 2-step, 3-step and limited-range lengths are within 1 of the thesis's (as
 ``benchmarks/table_2_1_matches.py`` counts them), and those that match both full-information
 numbers at once.
