@@ -76,6 +76,29 @@ def crh_tour(instance: Any, lookahead: int, sensing: float | None = None, policy
     return np.array([0] + [i + 1 for i in run.summary["tours"][0]]), run
 
 
+def tsplib_optimum(name: str, D: np.ndarray, folder: Path | None = None) -> float:
+    """The optimal tour length of instance ``name`` under the distances D: measured on its
+    ``.opt.tour`` in ``folder`` (default :func:`tsplib_dir`) where TSPLIB gives one, else the
+    published value of :data:`TSPLIB_OPTIMA`."""
+    from models.tsplib import read_tour, tour_length
+
+    opt_file = (folder or tsplib_dir()) / f"{name}.opt.tour"
+    return tour_length(D, read_tour(opt_file)) if opt_file.is_file() else TSPLIB_OPTIMA[name]
+
+
+def thesis_length(instance: Any, lookahead: int, sensing: float | None = None, policy: Any = None,
+                  E: np.ndarray | None = None, **params: Any) -> int:
+    """:func:`crh_tour`'s closed tour measured as the thesis's Table 2.1 appears to measure
+    its lengths: unrounded Euclidean (E, default the instance's own), cut to an integer; -1 if
+    the tour missed a city."""
+    from models.tsplib import is_closed_tour, tour_length
+
+    tour, _ = crh_tour(instance, lookahead, sensing, policy, **params)
+    if not is_closed_tour(tour, instance.dimension):
+        return -1
+    return math.floor(tour_length(euclidean(instance) if E is None else E, tour))
+
+
 def euclidean(instance: Any) -> np.ndarray:
     """Unrounded Euclidean distances between the instance's nodes: the thesis's Table 2.1 lists
     CRH tour lengths in this metric, truncated (our tours match it there, see the page)."""
@@ -127,8 +150,10 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[s
     rows = []
     for metric in metrics:
         D = distance_matrix(instance, metric)
-        optimal = tour_length(D, read_tour(opt_file)) if opt_file.is_file() else TSPLIB_OPTIMA[name]
+        optimal = tsplib_optimum(name, D, folder)
         lengths = {key: tour_length(D, tour) for key, tour in tours.items()}
+        if metric == "EUC_2D":
+            euc_lengths = lengths  # what the figures' titles show
         error = {suffix: 100.0 * (min(lengths[k] for k in keys) - optimal) / optimal
                  for suffix, keys in MIN_ERROR_RUNS.items()}
         nn = nearest_neighbour(D)
@@ -170,13 +195,12 @@ def table_2_1_row(name: str, folder: Path) -> tuple[list[dict[str, Any]], dict[s
             "thesis_crh_3step": thesis[2], "thesis_limited_range": thesis[3],
             "thesis_min_error_pct": thesis[4],
         })
-    D = distance_matrix(instance, "EUC_2D")
     figures = {}
     for figure, keys in TOUR_FIGURES.items():
-        key = min(keys, key=lambda k: tour_length(D, tours[k]))  # the first of equal lengths
+        key = min(keys, key=euc_lengths.__getitem__)  # the first of equal lengths
         k, limited = next((k, limited) for run, k, limited, *_ in TABLE_2_1_RUNS if run == key)
         label = f"{k}-step" + (" limited" if limited else "")
-        figures[figure] = (runs[key], f"{name}: {label}, {tour_length(D, tours[key]):.0f}")
+        figures[figure] = (runs[key], f"{name}: {label}, {euc_lengths[key]:.0f}")
     return rows, figures
 
 

@@ -24,8 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, TSPLIB_OPTIMA, crh_tour, euclidean, tsplib_dir  # noqa: E402
-from models.tsplib import collection_times, distance_matrix, read_tour, read_tsp, tour_length  # noqa: E402
+from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, crh_tour, euclidean, tsplib_dir, tsplib_optimum  # noqa: E402
+from models.tsplib import collection_times, distance_matrix, read_tsp, tour_length  # noqa: E402
 from policies.crh import Crh, Planner  # noqa: E402
 from policies.tsp_reference import latency_two_opt  # noqa: E402
 
@@ -68,9 +68,7 @@ def main(argv=None) -> int:
     print(f"{'instance':10}" + "".join(f"{v + ' error':>18}{v + ' sum tau':>20}" for v in VARIANTS))
     for name in args.instances:
         instance = read_tsp(tsplib_dir() / f"{name}.tsp")
-        opt_file = tsplib_dir() / f"{name}.opt.tour"  # the optimum as table-2.1 measures it
-        optimal = (tour_length(distance_matrix(instance, "EUC_2D"), read_tour(opt_file))
-                   if opt_file.is_file() else TSPLIB_OPTIMA[name])
+        optimal = tsplib_optimum(name, distance_matrix(instance, "EUC_2D"))  # as table-2.1's
         line = f"{name:10}"
         for v in VARIANTS:
             started = time.perf_counter()

@@ -25,9 +25,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.experiments_mrcp import (SENSING_FRACTION, TABLE_2_1_INSTANCES,  # noqa: E402
-                                       THESIS_TABLE_2_1, crh_tour, euclidean, tsplib_dir)
+                                       THESIS_TABLE_2_1, thesis_length, tsplib_dir)
 from models.mrcp import MrcpView  # noqa: E402
-from models.tsplib import is_closed_tour, read_tsp, tour_length  # noqa: E402
+from models.tsplib import read_tsp  # noqa: E402
 from policies.crh import ACTION_HORIZONS, SENSED_MODES, Crh, Planner  # noqa: E402
 from policies.crh_terms import distances  # noqa: E402
 
@@ -63,14 +63,6 @@ class DecisionSensingCrh(Crh):
         return super().decide(view)
 
 
-def length(instance, lookahead: int, sensing: float | None, policy: type[Crh], **params: object) -> int:
-    """The closed tour's length (-1 if it missed a city)."""
-    tour, _ = crh_tour(instance, lookahead, sensing, policy=policy, **params)
-    if not is_closed_tour(tour, instance.dimension):
-        return -1
-    return int(tour_length(euclidean(instance), tour))
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--instances", nargs="*", default=list(TABLE_2_1_INSTANCES))
@@ -87,8 +79,8 @@ def main(argv=None) -> int:
             instance = read_tsp(tsplib_dir() / f"{name}.tsp")
             side = float(np.ptp(instance.coords, axis=0).max())
             thesis = dict(zip(columns, THESIS_TABLE_2_1[name][1:4]))
-            full = [length(instance, k, None, policy, **params) for k in (2, 3)]
-            limited = [length(instance, k, SENSING_FRACTION * side, policy, **params) for k in (2, 3)]
+            full = [thesis_length(instance, k, None, policy, **params) for k in (2, 3)]
+            limited = [thesis_length(instance, k, SENSING_FRACTION * side, policy, **params) for k in (2, 3)]
             ours = dict(zip(columns, (*full, min(limited) if min(limited) >= 0 else -1)))
             line = f"  {name:9}"
             for c in columns:

@@ -30,17 +30,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.experiments_mrcp import (  # noqa: E402
-    SENSING_FRACTION, TABLE_2_1_INSTANCES, THESIS_TABLE_2_1, TSPLIB_OPTIMA, crh_tour, euclidean,
-    tsplib_dir)
-from models.tsplib import distance_matrix, read_tour, read_tsp, tour_length  # noqa: E402
+    SENSING_FRACTION, TABLE_2_1_INSTANCES, THESIS_TABLE_2_1, euclidean, thesis_length, tsplib_dir,
+    tsplib_optimum)
+from models.tsplib import distance_matrix, read_tsp  # noqa: E402
 
 
 def lengths(instance, E: np.ndarray, sensing: float) -> np.ndarray:
     """The CRH's 2-step, 3-step and limited-range (best of 2 and 3 steps) tour lengths on
-    ``instance`` in the thesis's form: measured with the Euclidean distances E, cut to an
-    integer (the ``*_exact`` columns of table-2.1, floored)."""
-    two, three, *limited = [math.floor(tour_length(E, crh_tour(instance, k, s)[0]))
-                            for s in (None, sensing) for k in (2, 3)]
+    ``instance`` in the thesis's form, measured with the Euclidean distances E
+    (:func:`analysis.experiments_mrcp.thesis_length`)."""
+    two, three, *limited = [thesis_length(instance, k, s, E=E) for s in (None, sensing) for k in (2, 3)]
     return np.array([two, three, min(limited)])
 
 
@@ -63,9 +62,7 @@ def main(argv=None) -> int:
           f"{'<= thesis':>11}{'2-step':>8}{'3-step':>8}{'limited':>9}{'2&3-step':>10}")
     for name in args.instances:
         instance = read_tsp(tsplib_dir() / f"{name}.tsp")
-        opt_file = tsplib_dir() / f"{name}.opt.tour"  # the optimum as table-2.1 measures it
-        optimal = (tour_length(distance_matrix(instance, "EUC_2D"), read_tour(opt_file))
-                   if opt_file.is_file() else TSPLIB_OPTIMA[name])
+        optimal = tsplib_optimum(name, distance_matrix(instance, "EUC_2D"))  # as table-2.1's
         E, side = euclidean(instance), float(np.ptp(instance.coords, axis=0).max())
         sensing = SENSING_FRACTION * side
         rng = np.random.default_rng([args.seed, *name.encode()])  # the same draws in any selection

@@ -154,6 +154,16 @@ def multiple_immediate_target_time(x: np.ndarray, e: np.ndarray, V: float, Y: np
     return float((np.maximum(d2[ok] - d2[m], 0.0) / den[ok]).min())
 
 
+def _path_legs(C: np.ndarray, o: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The costs among the path's nodes in path order S = C[o, o], its legs forward (o_k ->
+    o_{k+1}) and backward (o_{k+1} -> o_k), and their prefix sums (a leading 0): what the
+    local searches price their moves with."""
+    S = C[np.ix_(o, o)]
+    forward, backward = np.diagonal(S, 1), np.diagonal(S, -1)
+    return (S, forward, backward, np.concatenate(([0.0], np.cumsum(forward))),
+            np.concatenate(([0.0], np.cumsum(backward))))
+
+
 def two_opt_path(C: np.ndarray, order: np.ndarray) -> np.ndarray:
     """2-opt refinement of an open path (the reward-to-go tour, thesis suggestion 5.1.1):
     reverse the segment order[i+1..j] that lowers the path's total cost sum C[a, b] over its
@@ -169,10 +179,7 @@ def two_opt_path(C: np.ndarray, order: np.ndarray) -> np.ndarray:
     j = np.arange(L)[None, :]
     allowed = j >= i + 2
     while True:
-        S = C[np.ix_(o, o)]
-        forward, backward = np.diagonal(S, 1), np.diagonal(S, -1)
-        pf = np.concatenate(([0.0], np.cumsum(forward)))
-        pb = np.concatenate(([0.0], np.cumsum(backward)))
+        S, forward, backward, pf, pb = _path_legs(C, o)
         after_old = np.append(forward, 0.0)  # leg j -> j+1, none after the last node
         after_new = np.pad(S[1:L - 1, 1:], ((0, 0), (0, 1)))  # leg i+1 -> j+1
         gain = (forward[:L - 2, None] - pf[1:L - 1, None] + pb[1:L - 1, None]
@@ -197,10 +204,7 @@ def or_opt_path(C: np.ndarray, order: np.ndarray, longest: int = 3) -> np.ndarra
     L = len(o)
     k = np.arange(L)[None, :]
     while True:
-        S = C[np.ix_(o, o)]
-        forward, backward = np.diagonal(S, 1), np.diagonal(S, -1)
-        pf = np.concatenate(([0.0], np.cumsum(forward)))
-        pb = np.concatenate(([0.0], np.cumsum(backward)))
+        S, forward, backward, pf, pb = _path_legs(C, o)
         nxt = np.minimum(k + 1, L - 1)
         closes = k + 1 < L
         edge = np.where(closes, S[k, nxt], 0.0)  # the leg o_k -> o_{k+1} the run goes into

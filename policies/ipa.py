@@ -419,6 +419,7 @@ class IPAEstimator(PathGradient):
                 grad[sl] += motion.penalty_gradient()  # the penalty of (4.76), 0 but for ellipses
         return grad
 
+
 def _direction_at(s: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
     """The unit vector from w to an agent at s moving with velocity v, and d|s - w|/dt."""
     rel = s - w
