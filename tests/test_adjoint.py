@@ -104,7 +104,6 @@ def test_an_unknown_sweep_is_refused():
         simulate_with_gradient(load_example("chapter3-case1.toml"), sweep="sideways")
 
 
-
 @pytest.mark.parametrize("motion", [
     {"kind": "ellipse", "center": [5, 5], "axes": [1.0, 0.8], "orientation": 0.3},
     {"kind": "ellipses", "ellipses": [{"center": [5, 5], "axes": [1.0, 0.8], "orientation": 0.3}]},

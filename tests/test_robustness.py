@@ -28,7 +28,7 @@ from models.mission import MissionError, mission_from_dict
 from models.mrcp import run_mrcp
 from models.simulate import simulate
 from policies import make_policy
-from policies.crh import ACTION_HORIZONS, ACTIVE_SETS, HEADING_SETS, SENSED_MODES, TREES, Crh
+from policies.crh import ACTION_HORIZONS, ACTIVE_SETS, HEADING_SETS, REFINERS, SENSED_MODES, TREES, Crh
 from policies.ipa import simulate_with_gradient
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -141,17 +141,18 @@ def degenerate_mrcp(draw):
 @given(data=degenerate_mrcp(), policy=st.sampled_from(["crh", "crh-original"]),
        replan=st.sampled_from(["event", "time"]), tree=st.sampled_from(TREES),
        headings=st.sampled_from(HEADING_SETS), active=st.sampled_from(sorted(ACTIVE_SETS)),
-       sensed=st.sampled_from(SENSED_MODES), action_horizon=st.sampled_from(ACTION_HORIZONS))
+       sensed=st.sampled_from(SENSED_MODES), action_horizon=st.sampled_from(ACTION_HORIZONS),
+       refine=st.sampled_from(list(REFINERS)))
 def test_a_degenerate_mission_runs_to_its_end_under_every_controller(data, policy, replan, tree,
                                                                      headings, active, sensed,
-                                                                     action_horizon):
+                                                                     action_horizon, refine):
     mission = mission_from_dict(data)
     S = mission.space[0][1]
     params = {"replan": "time", "period": 0.1 * S} if replan == "time" else {}
     params["sensed"] = sensed
     if policy == "crh":
         params.update(lookahead=2, tree=tree, headings=headings, active=active,
-                      action_horizon=action_horizon)
+                      action_horizon=action_horizon, refine=refine)
 
     def too_long(*_):
         raise TimeoutError("the run did not end within 60 s")
