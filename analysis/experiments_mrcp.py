@@ -50,16 +50,17 @@ MIN_ERROR_RUNS = {"": ("crh_2step", "crh_3step", "limited_2step", "limited_3step
 
 
 def tsplib_dir() -> Path:
-    """The TSPLIB folder: ``$EDMAS_TSPLIB``, else ``../shared/tsplib`` beside the working folder
-    or the source tree."""
-    candidates = [Path(os.environ["EDMAS_TSPLIB"])] if "EDMAS_TSPLIB" in os.environ else []
-    candidates += [root.parent / "shared" / "tsplib"
-                   for root in (Path.cwd(), Path(__file__).resolve().parents[1])]
-    for folder in candidates:
-        if (folder / "att48.tsp").is_file():
-            return folder
-    raise ExperimentError("tsplib: no TSPLIB folder (set EDMAS_TSPLIB or provide "
-                          "../shared/tsplib with att48.tsp ...)")
+    """The TSPLIB folder: ``$EDMAS_TSPLIB`` if set, else the eleven instances of Table 2.1 that
+    edmas ships (``models/data/tsplib``, byte for byte TSPLIB's files)."""
+    from models.tsplib import BUNDLED
+
+    if "EDMAS_TSPLIB" not in os.environ:
+        return BUNDLED
+    folder = Path(os.environ["EDMAS_TSPLIB"])
+    if not (folder / "att48.tsp").is_file():
+        raise ExperimentError(f"EDMAS_TSPLIB: {folder} has no att48.tsp (unset it to use the "
+                              "instances edmas ships)")
+    return folder
 
 
 def crh_tour(instance: Any, lookahead: int, sensing: float | None = None, policy: Any = None,

@@ -16,6 +16,8 @@ import numpy as np
 from models.mrcp_spec import MrcpMissionSpec, RewardAgentSpec, RewardTargetSpec
 
 METRICS = ("EUC_2D", "ATT")
+BUNDLED = Path(__file__).resolve().parent / "data" / "tsplib"
+"""The eleven instances of thesis Table 2.1 shipped with edmas, TSPLIB's files unchanged."""
 
 
 class TsplibError(ValueError):

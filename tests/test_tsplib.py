@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import re
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from analysis.experiments import ExperimentError
 from analysis.experiments_mrcp import TABLE_2_1_INSTANCES, crh_tour, euclidean, tsplib_dir
 from models.tsplib import (
+    BUNDLED,
     TspInstance,
     collection_times,
     distance_matrix,
@@ -24,6 +28,27 @@ from policies.tsp_reference import latency_two_opt, nearest_neighbour, two_opt
 FOLDER = tsplib_dir()
 PUBLISHED = {"berlin52": 7542, "eil51": 426, "st70": 675, "kroA100": 21282, "pr76": 108159,
              "rd100": 7910, "eil76": 538, "kroC100": 20749, "att48": 10628}
+
+
+def test_bundled_instances_are_tsplib_files_unchanged():
+    """Every shipped file has the SHA-256 its README lists, and every Table 2.1 instance is there."""
+    listed = dict((name, digest) for digest, name in
+                  re.findall(r"^([0-9a-f]{64})  (\S+)$", (BUNDLED / "README.md").read_text(), re.M))
+    shipped = {path.name for path in BUNDLED.iterdir()} - {"README.md"}
+    assert shipped == set(listed)
+    assert {f"{name}.tsp" for name in TABLE_2_1_INSTANCES} <= shipped
+    for name, digest in listed.items():
+        assert hashlib.sha256((BUNDLED / name).read_bytes()).hexdigest() == digest, name
+
+
+def test_tsplib_folder_override(tmp_path: Path, monkeypatch):
+    monkeypatch.delenv("EDMAS_TSPLIB", raising=False)
+    assert tsplib_dir() == BUNDLED
+    monkeypatch.setenv("EDMAS_TSPLIB", str(tmp_path))
+    with pytest.raises(ExperimentError, match="^EDMAS_TSPLIB: .* has no att48.tsp"):
+        tsplib_dir()
+    (tmp_path / "att48.tsp").write_bytes((BUNDLED / "att48.tsp").read_bytes())
+    assert tsplib_dir() == tmp_path
 
 
 @pytest.mark.parametrize("name", sorted(PUBLISHED))
