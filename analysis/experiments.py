@@ -120,6 +120,8 @@ def find_example(filename: str) -> Path:
 Reference = Mapping[str, tuple[float, float, float]]
 """Column name -> thesis (J*, J1*, J2*)."""
 
+OPTIMIZED_TABLE = {"case-i": "table-4.2", "case-ii": "table-4.3", "case-iii": "table-4.4"}
+"""The experiment that optimizes each case's trajectories."""
 CASE_REFERENCES: dict[str, tuple[str, Reference]] = {
     "case-i": ("Table 4.2", {
         "thesis_tpbvp": (0.272, 0.098, 0.038),
@@ -195,8 +197,8 @@ simulated once with the event-driven engine, seed {seed}. Motion: {motions}.
 
 **These numbers are not expected to match the thesis.** This run flies the trajectories written
 in the example file, a hand-made tour, not the optimized elliptical or Fourier trajectories (nor
-the TPBVP solution) of the thesis. The IPA optimizer that produces those comes
-in a later issue. The thesis's values ({table_label}, J*, J1*, J2*) are shown for reference only,
+the TPBVP solution) of the thesis; the IPA optimizer (`edmas optimize`) produces those, and
+`{OPTIMIZED_TABLE[name]}` reports them. The thesis's values ({table_label}, J*, J1*, J2*) are shown for reference only,
 in the columns starting with `{REFERENCE_PREFIX}`.
 {variant}
 {markdown_table(table)}

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import sys
 import tempfile
@@ -57,6 +58,7 @@ def table_wall_time() -> float:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     d = decision_time()
     print(f"3-step CRH, 100 targets: {d['decisions']} decisions, median {d['median_s'] * 1e3:.2f} ms "
           f"(first {d['first_s'] * 1e3:.2f} ms, max {d['max_s'] * 1e3:.2f} ms)")

@@ -11,6 +11,7 @@ sorted times (19140: the objective's nodes of a whole Case II run).
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import sys
 import time
@@ -27,6 +28,7 @@ from models.motion import CurveMotion  # noqa: E402
 
 
 def main() -> int:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     system = HarvestingSystem(curve_mission(), 0)
     print(f"{'curve':14s} {'times':>6s} {'phase solve':>12s} {'ds/dTheta':>10s}   (microseconds per call)")
     for motion in system.motions:

@@ -7,6 +7,7 @@ tests/test_ipa.py: the largest relative difference of the gradients.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from test_ipa import _pairs  # noqa: E402
 
 
 def main() -> int:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     adaptive = PathGradient._idling_levels
     worst = 0.0
     for mission in _pairs():

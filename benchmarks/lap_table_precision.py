@@ -7,6 +7,7 @@ cells at order 14, at 20000 random anomalies (docs/ipa.md, "Precision of the lap
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -27,6 +28,7 @@ def speed_gradient(shape: Ellipse, rho: np.ndarray) -> np.ndarray:
 
 
 def main() -> int:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     rho = np.random.default_rng(1).uniform(0.0, 2.0 * np.pi, 20000)
     print(f"{'axis ratio':>10s} {'S error / lap':>14s} {'dS/dTheta error / max':>22s}")
     for ratio in RATIOS:

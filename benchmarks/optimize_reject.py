@@ -7,6 +7,7 @@ and table-4.4 at their iteration budgets, and the targets figure-3.5's P3.2 run 
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -25,6 +26,7 @@ CASES = [("table-4.2", "case-i.toml", "ellipse", 1), ("table-4.2", "case-i.toml"
 
 
 def main() -> int:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     print("experiment  family    iterations  J best (plain)  J best (--reject)")
     for name, example, family, ellipses in CASES:
         start = starting_mission(load_example(example), family, HARMONICS, ellipses=ellipses)

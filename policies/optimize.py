@@ -219,7 +219,8 @@ def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int =
     (:func:`starting_mission`, aimed by ``aim``), then, agent by agent, with one more ellipse
     for that agent (the others at their best counts so far), keeping a count when it lowers the
     best J. It stops when E_j + 1 is no better than E_j for every agent (or E_j is
-    ``max_ellipses``). Returns every (counts, result) tried, in order, and the index of the best."""
+    ``max_ellipses``). Each count vector is optimized once. Returns every (counts, result) tried,
+    in order, and the index of the best."""
     if not 1 <= first <= max_ellipses:
         raise ValueError(f"ellipses: need 1 <= first <= max_ellipses, got {first}, {max_ellipses}")
 
@@ -235,6 +236,8 @@ def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int =
             if counts[j] >= max_ellipses:
                 continue
             more = counts[:j] + (counts[j] + 1,) + counts[j + 1:]
+            if any(done == more for done, _ in tried):  # no better when tried; a rerun repeats it
+                continue
             tried.append(trial(more))
             if tried[-1][1].J_best < tried[best][1].J_best:
                 best, improved = len(tried) - 1, True

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -281,7 +282,7 @@ def test_optimize_ellipses_lowers_J_and_search_stops_when_no_better():
     tried, best = search_ellipses(mission, iterations=2, tol=0.0, max_ellipses=3)
     counts = [e for e, _ in tried]
     J = [r.J_best for _, r in tried]
-    assert counts[0] == (1,) * mission.N
+    assert counts[0] == (1,) * mission.N and len(set(counts)) == len(counts)  # none twice
     assert best == int(np.argmin(J))
     for (e, r), (prev, _) in zip(tried[1:], tried):  # each trial: one agent gets one more ellipse
         assert sum(e) == sum(counts[int(np.argmin(J[: counts.index(e)]))]) + 1
@@ -290,6 +291,27 @@ def test_optimize_ellipses_lowers_J_and_search_stops_when_no_better():
     for j in range(mission.N):
         more = kept[:j] + (kept[j] + 1,) + kept[j + 1:]
         assert kept[j] == 3 or (more in counts and J[counts.index(more)] >= J[best])
+
+
+def test_search_ellipses_optimizes_each_count_vector_once(monkeypatch):
+    """After (2, 1) wins and (2, 2) loses, the next round would try (2, 2) again from the same
+    best: it is skipped (its J cannot have become better than the best)."""
+    import policies.optimize as module
+
+    J = {(1, 1): 1.0, (2, 1): 0.9, (2, 2): 0.95, (3, 1): 0.97}
+    calls = []
+
+    def fake_optimize(start, **options):
+        counts = tuple(len(a.motion.ellipses) for a in start.agents)
+        calls.append(counts)
+        return SimpleNamespace(J_best=J[counts])
+
+    monkeypatch.setattr(module, "optimize", fake_optimize)
+    second = {"deliver_rate": 20.0, "motion": {"kind": "waypoints", "points": [[5, 5], [2.0, 5.5]], "loop": True}}
+    mission = mission_from_dict({**SMALL, "agents": SMALL["agents"] + [second]})
+    tried, best = search_ellipses(mission)
+    assert calls == [(1, 1), (2, 1), (2, 2), (3, 1)]
+    assert [counts for counts, _ in tried] == calls and tried[best][0] == (2, 1)
 
 
 def _optimize_small(tmp_path, ellipses: str, iterations: str):
