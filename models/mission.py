@@ -103,6 +103,9 @@ _MAX_HORIZON = 1e7
 _MIN_CROSSING = 1e-12
 """An agent takes at least this many time units to cross the space's larger side: a faster one
 would have its event times lost to rounding (or overflow its velocity)."""
+_MAX_CROSSING = 1e30
+"""An agent takes at most this many time units to cross the space's larger side: a slower one
+overflows its travel times (d / V)."""
 _MAX_COORDINATE = 1e30
 """The space's coordinates are at most this in magnitude, so that the objective's normalizers
 (Section 4.1.7: M_R grows like the fourth power of the sides) stay finite."""
@@ -284,9 +287,10 @@ def _rate(value: float | tuple[float, ...], where: str) -> float | tuple[float, 
 
 
 def _speed(value: object, where: str, space: _Space) -> float:
-    return _bounded(_positive(value, where), where, 0.0, space.scale / _MIN_CROSSING,
+    return _bounded(_positive(value, where), where, space.scale / _MAX_CROSSING, space.scale / _MIN_CROSSING,
                     f"it would cross the space in under {_MIN_CROSSING:g} time units, where event "
-                    f"times are lost to rounding")
+                    f"times are lost to rounding, or over {_MAX_CROSSING:g}, which overflows the "
+                    f"travel times")
 
 
 def _fmt(point: Sequence[float]) -> str:

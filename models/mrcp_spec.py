@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from models.mission import (
+    _MAX_COORDINATE,
     MissionError,
     _array,
+    _bounded,
     _fields,
     _inside,
     _nonnegative,
@@ -139,8 +141,14 @@ def _target(value: object, where: str, space: Any) -> RewardTargetSpec:
         reward=reward,
         deadline=deadline,
         alpha=_alpha(table, where),
-        radius=_nonnegative(table.get("radius", 0.0), f"{where}.radius"),
+        radius=_radius(table.get("radius", 0.0), f"{where}.radius"),
         appears=_nonnegative(table.get("appears", 0.0), f"{where}.appears"))
+
+
+def _radius(value: object, where: str) -> float:
+    """A capture radius s_i: one over _MAX_COORDINATE overflows its square in the entry times."""
+    return _bounded(_nonnegative(value, where), where, 0.0, _MAX_COORDINATE,
+                    f"a radius over {_MAX_COORDINATE:g} overflows its square in the capture times")
 
 
 def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
@@ -179,7 +187,7 @@ def _arrivals(value: object, horizon: float | None) -> RewardArrivalSpec:
         reward=reward,
         deadline=deadline,
         alpha=_alpha(table, "arrivals"),
-        radius=_nonnegative(table.get("radius", 0.0), "arrivals.radius"),
+        radius=_radius(table.get("radius", 0.0), "arrivals.radius"),
         until=until)
 
 
@@ -203,7 +211,9 @@ def mrcp_from_dict(data: Mapping[str, Any]) -> MrcpMissionSpec:
     return MrcpMissionSpec(
         space=((space.xmin, space.xmax), (space.ymin, space.ymax)), base=position,
         targets=targets, agents=agents, horizon=horizon,
-        beta=_nonnegative(table.get("beta", 0.0), "beta"), arrivals=arrivals, name=name,
+        beta=_bounded(_nonnegative(table.get("beta", 0.0), "beta"), "beta", 0.0, _MAX_COORDINATE,
+                      "a faster decay overflows the discount's exponent in (2.1)"),
+        arrivals=arrivals, name=name,
         seed=_seed(table["seed"]) if "seed" in table else None)
 
 
