@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
 from models.mission import MissionError, mission_from_dict
@@ -68,9 +68,22 @@ def mutated(draw):
     return data
 
 
+def _mrcp_random_with(path: tuple, value: object) -> dict:
+    """mrcp-random with the value at ``path`` replaced: the cases the property found."""
+    data = tomllib.loads((EXAMPLES / "mrcp-random.toml").read_text())
+    parent = data
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    return data
+
+
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # no overflow or invalid value on the way
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=mutated())
+@example(data=_mrcp_random_with(("agents", 1, "speed"), 1e-320))  # d / V overflowed in H_k
+@example(data=_mrcp_random_with(("targets", 8, "radius"), 1e308))  # r * r overflowed
+@example(data=_mrcp_random_with(("beta",), 1e308))  # beta (t - D_i) overflowed
 def test_a_mutated_mission_is_rejected_on_one_line_or_runs(data):
     try:
         mission = mission_from_dict(data)
