@@ -57,7 +57,7 @@ def plot_trajectories(result: Any, path: Path) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_title(f"{mission.name or 'mission'}: trajectories (start ^)")
+    ax.set_title(f"{mission.name or 'mission'}: trajectories (start ^)", parse_math=False)  # a name is text
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     _save(fig, path)
 
@@ -78,7 +78,7 @@ def plot_queues(result: Any, path: Path) -> None:
     ax.set_xlim(0.0, result.mission.horizon)
     ax.set_xlabel("time")
     ax.set_ylabel("data")
-    ax.set_title(f"{result.mission.name or 'mission'}: total data")
+    ax.set_title(f"{result.mission.name or 'mission'}: total data", parse_math=False)
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8, frameon=False)
     _save(fig, path)
@@ -112,7 +112,7 @@ def plot_convergence(history: Any, path: Path, title: str = "") -> None:
     ax.plot(it, history["J2"], "-", lw=0.8, color=BASE_COLOR, label="J2")
     ax.set_xlabel("iteration")
     ax.set_ylabel("objective")
-    ax.set_title(f"{title}: convergence" if title else "convergence")
+    ax.set_title(f"{title}: convergence" if title else "convergence", parse_math=False)
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8, frameon=False)
     _save(fig, path)

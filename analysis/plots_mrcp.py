@@ -25,7 +25,7 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(title or result.mission.name, fontsize=8)
+    ax.set_title(title or result.mission.name, fontsize=8, parse_math=False)  # a name is text, not TeX
 
 
 def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path, columns: int = 4) -> None:
