@@ -271,7 +271,7 @@ def _bounded(value: float | tuple[float, ...], where: str, low: float, high: flo
     for j, x in enumerate(items):
         if not low <= x <= high:
             field = f"{where}[{j}]" if isinstance(value, tuple) else where
-            raise MissionError(field, f"{x!r} is outside [{low:.3g}, {high:.3g}]: {why}")
+            raise MissionError(field, f"{x!r} is outside [{low:.6g}, {high:.6g}]: {why}")
     return value
 
 

@@ -44,7 +44,7 @@ from des.events import Event
 from des.kernel import Simulation
 from des.rng import RandomStreams
 from des.roots import disk_entries
-from models.mrcp_spec import MrcpMissionSpec, discount
+from models.mrcp_spec import COVERAGE_CELLS, MrcpMissionSpec, discount
 
 KINDS = ("agent-failed", "arrived", "sensed", "collected", "home", "multiple-immediate-target",
          "horizon", "mission-end")
@@ -61,8 +61,6 @@ regularization of the action horizon (2.22)). A target within rounding of its ca
 that the controller does not head for (not active, or passed tangentially) keeps H_k (2.12)
 near 1e-15, and an alarm at H_k, or at now (coincident targets: H_k below the clock's float
 spacing), would bring decision after decision without time advancing (a Zeno execution)."""
-COVERAGE_CELLS = 64
-"""Cells per side of the grid on which the sensed part of the space is tracked (limited sensing)."""
 
 
 def rank(event: Event) -> int:

@@ -151,6 +151,14 @@ def _radius(value: object, where: str) -> float:
                     f"a radius over {_MAX_COORDINATE:g} overflows its square in the capture times")
 
 
+COVERAGE_CELLS = 64
+"""Cells per side of the grid on which the sensed part of the space is tracked (limited sensing)."""
+MIN_SENSING = 2.0 ** 0.5 / COVERAGE_CELLS
+"""The smallest sensing range, as a fraction of the space's larger side: twice a cell's
+half-diagonal. A cell counts as sensed once all of it was in range, so an agent at its centre
+senses it; under one half-diagonal none could be, and the search would never end."""
+
+
 def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
     table = _fields(value, where, _AGENT_KEYS)
     sensing = table.get("sensing")
@@ -158,7 +166,10 @@ def _agent(value: object, where: str, space: Any) -> RewardAgentSpec:
     return RewardAgentSpec(
         start=_inside(_required(table, "start", where), f"{where}.start", space),
         speed=_speed(table.get("speed", 1.0), f"{where}.speed", space),
-        sensing=None if sensing is None else _positive(sensing, f"{where}.sensing"),
+        sensing=None if sensing is None else _bounded(
+            _positive(sensing, f"{where}.sensing"), f"{where}.sensing", MIN_SENSING * space.scale, np.inf,
+            f"a range under {MIN_SENSING:.3g} of the space's larger side is finer than the grid "
+            f"({COVERAGE_CELLS} cells a side) that tracks the sensed space"),
         fails=None if fails is None else _nonnegative(fails, f"{where}.fails"))
 
 

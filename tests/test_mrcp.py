@@ -9,7 +9,7 @@ import pytest
 
 from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
 from models.mrcp import KINDS, run_mrcp
-from models.mrcp_spec import MrcpMissionSpec, discount
+from models.mrcp_spec import MIN_SENSING, MrcpMissionSpec, discount
 from policies import make_policy
 from policies.crh import Crh
 
@@ -186,6 +186,16 @@ def _limited(targets, sensing):
     return mission_from_dict({"kind": "mrcp", "space": [[0, 100], [0, 100]],
                               "base": {"position": [50, 50]}, "targets": targets,
                               "agents": [{"start": [50, 50], "sensing": sensing}]})
+
+
+def test_the_smallest_sensing_range_still_senses_the_whole_space():
+    # at MIN_SENSING an agent at a grid cell's centre senses all of it, so the search ends;
+    # under it none could (it searched for ever), and the range is refused
+    R = MIN_SENSING * 100.0
+    run = run_mrcp(_limited([{"position": [3, 97], "reward": 1, "deadline": 1e4}], R * (1 + 1e-9)), Crh())
+    assert run.summary["complete"] and run.summary["collected"] == 1
+    with pytest.raises(MissionError, match=r"^agents\[0\]\.sensing: .* finer than the grid"):
+        _limited([{"position": [3, 97], "reward": 1, "deadline": 1e4}], R * (1 - 1e-9))
 
 
 def test_with_sensed_wait_a_sensed_target_waits_for_the_decision_due():
