@@ -3,21 +3,26 @@
 
 Bad input of any kind ends with one line ``edmas: error: <field>: <problem>`` on stderr, exit
 status 2 and nothing written: every input is validated and the mission loaded before any output
-folder exists, and ``simulate`` / ``reproduce`` write into a hidden staging folder beside the
-destination that is moved into place only once everything succeeded. Heavy modules (pandas, the
-simulator, matplotlib) are imported by the commands that need them, so ``edmas list`` is instant.
+folder exists, and ``simulate`` / ``optimize`` / ``reproduce`` write into a hidden staging folder
+beside the destination that is moved into place only once everything succeeded (an output that
+cannot be written is an ``--out`` error, and SIGINT, SIGTERM and SIGHUP remove the staging folder
+too). Heavy modules (pandas, the simulator, matplotlib) are imported by the commands that need
+them, so ``edmas list`` is instant.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
 import hashlib
 import math
 import os
 import re
 import shutil
+import signal
 import sys
+import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -48,6 +53,20 @@ class UsageError(Exception):
     """Bad user input; its str is ``<field>: <problem>`` on one line."""
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP, raised in the main thread as SIGINT raises KeyboardInterrupt, so that
+    the same cleanup runs (their default action kills the process and leaves the staging folder
+    behind)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+"""The signals that raise :class:`Terminated` while a command runs (no SIGHUP on Windows)."""
+
+
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors raise :class:`UsageError` instead of printing usage."""
 
@@ -57,11 +76,14 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``edmas`` command line ``argv`` (default ``sys.argv[1:]``); return the exit status:
-    0 success, 1 some replications failed (``run``), 2 bad input, 130 interrupted."""
+    0 success, 1 some replications failed (``run``), 2 bad input, 128 + N stopped by signal N
+    (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
     parser = build_parser()
+    args = None
     try:
-        args = parser.parse_args(argv)
-        return args.handler(args)
+        with _signals_raise():
+            args = parser.parse_args(argv)
+            return args.handler(args)
     except UsageError as exc:
         print(f"edmas: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
@@ -69,11 +91,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"edmas: error: the run cannot go on: {_one_line(str(exc))} (check the mission's "
               f"speeds and rates)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("edmas: interrupted (rerun the same `edmas run` to resume)", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, Terminated) as exc:
+        signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+        resume = " (rerun the same `edmas run` to resume)" if getattr(args, "command", None) == "run" else ""
+        print(f"edmas: interrupted by {signal.Signals(signum).name}{resume}", file=sys.stderr)
+        return 128 + signum
     except SystemExit as exc:  # --help and --version
         return exc.code if isinstance(exc.code, int) else 0
+
+
+@contextmanager
+def _signals_raise() -> Iterator[None]:
+    """While the block runs, the :data:`TERMINATING` signals raise :class:`Terminated`; the
+    previous handlers are restored after (``main`` may be called from a program or a test).
+    Handlers can only be set in the main thread; elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> NoReturn:
+        raise Terminated(signum)
+
+    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING}
+    try:
+        yield
+    finally:
+        for signum, before in previous.items():
+            signal.signal(signum, before if before is not None else signal.SIG_DFL)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -154,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "Fourier parameters of every agent's trajectory; writes "
                               "optimized.toml, history.csv, summary.json and figures into --out.")
     opt.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
-    opt.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    opt.add_argument("--out", type=_out_folder, required=True, metavar="DIR", help="output folder")
     opt.add_argument("--family", choices=FAMILIES, required=True,
                      help="trajectory family: ellipse (4.70), fourier (4.74), or ellipses: "
                      "E ellipses per agent in sequence through the base (Section 4.3)")
@@ -189,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Run the registered experiments (all by default) and "
                               "write their tables, figures and report.md into --out.")
     rep.add_argument("names", nargs="*", metavar="NAME", help="experiments to run (see edmas list)")
-    rep.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+    rep.add_argument("--out", type=_out_folder, default=Path("results"), metavar="DIR",
                      help="output folder (default: results)")
     rep.add_argument("--quick", action="store_true", help="smaller runs, for a fast check")
     rep.add_argument("--scheduler", metavar="ADDRESS",
@@ -204,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=_out_folder, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--engine", choices=ENGINES, default="event",
                         help="event-driven (default) or time-driven reference engine")
     parser.add_argument("--dt", type=_positive_float, metavar="X",
@@ -274,6 +318,8 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
         raise UsageError("--period: required with --replan time (a period > 0)")
     if args.period is not None and args.replan != "time":
         raise UsageError("--period: only applies to --replan time")
+    if args.period is not None:
+        _check_period(args.period, mission)
     from policies import make_policy, policy_names
 
     name = args.policy or "crh"
@@ -332,9 +378,17 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     fn = functools.partial(replication_metrics, mission=mission, engine=engine, dt=dt)
     with _executor(args.scheduler) as executor:
-        args.out.mkdir(parents=True, exist_ok=True)
-        rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs or os.cpu_count() or 1,
-                                executor=executor, config=config, progress=None)
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _out_error(args.out, exc) from None
+        try:
+            rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs or os.cpu_count() or 1,
+                                    executor=executor, config=config, progress=None)
+        except OSError as exc:  # writing runs.csv; the rows so far are kept for a resume
+            if not _about_output(exc, args.out):
+                raise
+            raise _out_error(args.out, exc) from None
     failed = int((rows["error"] != "").sum())
     ok = rows.loc[rows["error"] == "", "J"]
     sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
@@ -349,8 +403,9 @@ def _run(args: argparse.Namespace) -> int:
 
 @contextmanager
 def _executor(scheduler: str | None) -> Iterator[Any]:
-    """The Dask executor of ``--scheduler`` while the block runs (None without it); an address
-    that does not answer is a :class:`UsageError`."""
+    """The Dask executor of ``--scheduler`` while the block runs (None without it); a malformed
+    address (checked before connecting, see :func:`analysis.runner.check_scheduler_address`)
+    or one that does not answer is a :class:`UsageError`."""
     if scheduler is None:
         yield None
         return
@@ -360,7 +415,7 @@ def _executor(scheduler: str | None) -> Iterator[Any]:
         with dask_executor(scheduler) as executor:
             yield executor
     except RunnerError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"--scheduler: {exc}") from None
 
 
 def replication_metrics(seed: int, *, mission: Any, engine: str,
@@ -505,9 +560,9 @@ def _load_mission(path: Path) -> Any:
 
 
 def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
-    """``--engine`` and ``--dt``, checked together: the time engine needs a step, at most
-    :data:`des.timestep.MAX_STEPS` of them over the mission's horizon; the event engine takes
-    none."""
+    """``--engine`` and ``--dt``, checked together: the time engine needs a step no longer than
+    the mission's horizon, at most :data:`des.timestep.MAX_STEPS` of them over it; the event
+    engine takes none."""
     from des.timestep import steps
 
     if args.engine == "time" and args.dt is None:
@@ -515,11 +570,26 @@ def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
     if args.engine == "event" and args.dt is not None:
         raise UsageError("--dt: only applies to --engine time")
     if args.engine == "time":
+        if args.dt > mission.horizon:  # the run would be one step, or none when dt > 1e9 T
+            raise UsageError(f"--dt: {args.dt!r} is longer than the mission's horizon "
+                             f"{mission.horizon!r}")
         try:
             steps(mission.horizon, args.dt)
         except ValueError as exc:  # "dt: ... more than 1e+07"
             raise UsageError(f"--{exc}") from None
     return args.engine, args.dt
+
+
+def _check_period(period: float, mission: Any) -> None:
+    """Refuse a ``--period`` shorter than the MRCP model's :func:`models.mrcp.shortest_alarm`
+    (``set_alarm`` raises any earlier alarm to it, so such a period would re-solve at that pace
+    until the mission ends: in effect never)."""
+    from models.mrcp import MIN_ALARM, shortest_alarm
+
+    shortest = shortest_alarm(mission)
+    if period < shortest:
+        raise UsageError(f"--period: {period!r} is shorter than the shortest action horizon "
+                         f"{shortest:.3g} (the fastest agent flying {MIN_ALARM:g} of the space)")
 
 
 def _seed(given: int | None, mission: Any) -> int:
@@ -529,7 +599,9 @@ def _seed(given: int | None, mission: Any) -> int:
 
 
 def _check_out(out: Path) -> None:
-    """Refuse an output path that cannot become a writable folder, before writing anything."""
+    """Refuse an output path that cannot become a writable folder, before writing anything.
+    The permission check is only a fast early answer (root passes it everywhere, /proc
+    included): the writes themselves are checked by :func:`_staged` and ``_run``."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {out} exists and is not a folder")
     ancestor = out
@@ -545,27 +617,60 @@ def _check_out(out: Path) -> None:
 def _staged(dest: Path) -> Iterator[Path]:
     """Yield a fresh hidden folder beside ``dest``; on success move its files into ``dest``
     (created if needed, same-named files replaced), on failure remove it and any parent folders
-    created for it, so a failed command leaves nothing behind."""
+    created for it, so a failed command leaves nothing behind. An OSError creating the folder,
+    writing into it (see :func:`_about_output`) or moving it is the ``--out`` UsageError."""
     created = [p for p in (dest.parent, *dest.parent.parents) if not p.exists()]
-    dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.parent / f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp"
-    tmp.mkdir()
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp.mkdir()
+    except OSError as exc:
+        _remove_empty(created)
+        raise _out_error(dest, exc) from None
     try:
         yield tmp
-    except BaseException:
+        if dest.exists():
+            for item in tmp.iterdir():
+                os.replace(item, dest / item.name)
+            tmp.rmdir()
+        else:
+            os.replace(tmp, dest)
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
-        for folder in created:
-            try:
-                folder.rmdir()
-            except OSError:
-                break
+        _remove_empty(created)
+        if isinstance(exc, OSError) and _about_output(exc, tmp, dest):
+            raise _out_error(dest, exc) from None
         raise
-    if dest.exists():
-        for item in tmp.iterdir():
-            os.replace(item, dest / item.name)
-        tmp.rmdir()
-    else:
-        os.replace(tmp, dest)
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    """Remove ``folders`` (deepest first) up to the first that is not empty or not there."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            break
+
+
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+"""Errors of the device written to (full, over quota, file too large): a failed ``write`` names
+no file, and reading the inputs cannot give them, so they are about the outputs."""
+
+
+def _about_output(exc: OSError, *folders: Path) -> bool:
+    """Whether ``exc`` is about writing the outputs into ``folders``: it names a path inside one
+    of them, or it is a :data:`STORAGE_ERRNOS` error. Any other OSError (a mission or example
+    file, a Dask connection) is not the output's fault and must not be reported as ``--out``."""
+    if exc.errno in STORAGE_ERRNOS:
+        return True
+    roots = [os.path.abspath(folder) for folder in folders]
+    named = [os.path.abspath(f) for f in (exc.filename, exc.filename2) if isinstance(f, (str, os.PathLike))]
+    return any(os.path.commonpath([root, path]) == root for root in roots for path in named)
+
+
+def _out_error(out: Path, exc: OSError) -> UsageError:
+    """The one-line ``--out`` error of an output that cannot be written."""
+    return UsageError(f"--out: cannot write {out} ({exc.strerror or exc})")
 
 
 # --- argument types and messages ----------------------------------------------------------------
@@ -605,6 +710,17 @@ _positive_float = _bounded(_finite, lambda v: v > 0, "a finite number > 0")
 _nonnegative_float = _bounded(_finite, lambda v: v >= 0, "a finite number >= 0")
 _unit_float = _bounded(_finite, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 _half_float = _bounded(_finite, lambda v: 0.0 <= v < 0.5, "in [0, 0.5)")
+
+
+def _out_folder(text: str) -> Path:
+    """``--out``: a folder path, neither empty (it would mean the current folder, unasked) nor
+    the filesystem root (it has no parent to stage beside)."""
+    if not text:
+        raise argparse.ArgumentTypeError("must not be empty")
+    path = Path(text)
+    if path.resolve().parent == path.resolve():
+        raise argparse.ArgumentTypeError(f"must not be the filesystem root, got {text!r}")
+    return path
 
 
 def _ellipses_count(text: str) -> int | str:

@@ -23,10 +23,12 @@ import concurrent.futures as cf
 import contextlib
 import csv
 import io
+import ipaddress
 import json
 import math
 import multiprocessing
 import os
+import re
 import sys
 import tempfile
 import time
@@ -64,7 +66,41 @@ def using(executor: cf.Executor | None) -> Iterator[cf.Executor | None]:
 
 
 SCHEDULER_TIMEOUT = 10.0  # seconds to reach a Dask scheduler
-SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")  # Dask's; a bare host:port is tcp
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+"""Dask's network schemes (all HOST:PORT); a bare HOST:PORT is tcp. Not inproc: its scheduler
+would have to run in this very process."""
+
+
+def _is_host(text: str) -> bool:
+    """Whether ``text`` is a host name, an IPv4 address, or an IPv6 address in brackets (as Dask
+    writes it: ``tcp://[::1]:8786``)."""
+    if text.startswith("[") and text.endswith("]"):
+        try:
+            ipaddress.IPv6Address(text[1:-1])
+        except ValueError:
+            return False
+        return True
+    return re.fullmatch(r"[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*\.?", text) is not None
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse an ``address`` that is not ``[SCHEME://]HOST:PORT`` with a known scheme and a port
+    in 1..65535, before connecting: Dask would take its whole timeout to fail on some (a port
+    out of range), and leave a half-built client that complains at exit on others. Raises
+    :class:`RunnerError` naming the address."""
+    scheme, sep, location = address.partition("://")
+    if not sep:
+        scheme, location = "tcp", address
+    if scheme not in SCHEDULER_SCHEMES:
+        raise RunnerError(f"{address}: not a Dask scheduler address (scheme {scheme!r}; known: "
+                          f"{', '.join(SCHEDULER_SCHEMES)})")
+    host, colon, port = location.rpartition(":")
+    if not colon or not _is_host(host):
+        raise RunnerError(f"{address}: not a Dask scheduler address (expected [tcp://]HOST:PORT, "
+                          f"e.g. tcp://10.0.0.5:8786; an IPv6 host in brackets)")
+    if not re.fullmatch(r"[0-9]{1,5}", port) or not 1 <= int(port) <= 65535:
+        raise RunnerError(f"{address}: not a Dask scheduler address (port {port!r}: needs an "
+                          f"integer in 1..65535)")
 
 
 @contextlib.contextmanager
@@ -72,16 +108,14 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
     """A :class:`concurrent.futures.Executor` on the Dask cluster whose scheduler listens at
     ``address`` (e.g. ``tcp://10.0.0.5:8786``, as ``dask scheduler`` prints it); the client is
     closed on exit. The workers must be able to import edmas: install it where they run.
-    Raises :class:`RunnerError` if Dask is not installed or the scheduler cannot be reached
-    within ``timeout`` seconds (default :data:`SCHEDULER_TIMEOUT`)."""
+    Raises :class:`RunnerError` if the address is malformed (:func:`check_scheduler_address`),
+    Dask is not installed or the scheduler cannot be reached within ``timeout`` seconds
+    (default :data:`SCHEDULER_TIMEOUT`)."""
+    check_scheduler_address(address)
     try:
         from distributed import Client
     except ImportError:
-        raise RunnerError("--scheduler: needs Dask's distributed; pip install 'edmas[dask]'") from None
-    scheme = address.split("://")[0] if "://" in address else "tcp"
-    if scheme not in SCHEDULER_SCHEMES:
-        raise RunnerError(f"{address}: not a Dask scheduler address (scheme {scheme!r}; known: "
-                          f"{', '.join(SCHEDULER_SCHEMES)})")
+        raise RunnerError(f"{address}: needs Dask's distributed; pip install 'edmas[dask]'") from None
     try:
         client = Client(address, timeout=SCHEDULER_TIMEOUT if timeout is None else timeout,
                         set_as_default=False)

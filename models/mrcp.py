@@ -63,6 +63,13 @@ near 1e-15, and an alarm at H_k, or at now (coincident targets: H_k below the cl
 spacing), would bring decision after decision without time advancing (a Zeno execution)."""
 
 
+def shortest_alarm(mission: MrcpMissionSpec) -> float:
+    """The shortest action horizon of ``mission``: the time its fastest agent takes to fly
+    :data:`MIN_ALARM` of the space's larger side."""
+    (x0, x1), (y0, y1) = mission.space
+    return MIN_ALARM * max(x1 - x0, y1 - y0) / max(agent.speed for agent in mission.agents)
+
+
 def rank(event: Event) -> int:
     """Order of simultaneous events: kind (the order of :data:`KINDS`), then target, agent."""
     target = -1 if event.target is None else event.target
@@ -158,6 +165,7 @@ class MrcpSystem:
         self.T = math.inf if mission.horizon is None else mission.horizon
         N = mission.N
         self.V = np.array([a.speed for a in mission.agents], float)
+        self._shortest_alarm = shortest_alarm(mission)
         self.R = np.array([math.inf if a.sensing is None else a.sensing for a in mission.agents])
         self.fails = np.array([math.inf if a.fails is None else a.fails for a in mission.agents])
         self.p0 = np.array([a.start for a in mission.agents], float)
@@ -300,7 +308,7 @@ class MrcpSystem:
         agent takes to fly :data:`MIN_ALARM` of the space, and after now in any case."""
         if kind not in ALARM_KINDS:
             raise ValueError(f"alarm kind: must be one of {ALARM_KINDS}, got {kind!r}")
-        soonest = self.now + MIN_ALARM * self.scale / float(self.V.max())
+        soonest = self.now + self._shortest_alarm
         self._alarm = (max(t, soonest, math.nextafter(self.now, math.inf)), kind)
         self.replan({"alarm"})
 

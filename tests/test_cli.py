@@ -4,9 +4,13 @@ input, deterministic outputs, and the registered experiments."""
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import shutil
+import signal
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -98,6 +102,10 @@ def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, c
     (["simulate", "{m}", "--out", "{o}", "--engine", "time", "--dt", "1e-12"], "more than 1e+07"),
     (["run", "{m}", "--out", "{o}", "--replications", "2", "--engine", "time", "--dt", "1e-12"],
      "more than 1e+07"),
+    (["simulate", "{m}", "--out", "{o}", "--engine", "time", "--dt", "12.5"],
+     "--dt: 12.5 is longer than the mission's horizon 12.0"),
+    (["run", "{m}", "--out", "{o}", "--replications", "2", "--engine", "time", "--dt", "1e15"],
+     "--dt: 1000000000000000.0 is longer than the mission's horizon 12.0"),
     (["simulate", "{m}", "--out", "{o}", "--seed", "-1"], "--seed"),
     (["simulate", "{m}", "--out", "{o}", "--engine", "warp"], "--engine"),
     (["simulate", "{m}", "--out", "{o}", "--frobnicate"], "--frobnicate"),
@@ -125,6 +133,89 @@ def test_out_must_not_be_a_file(tmp_path, capsys, tiny):
     one_error_line(capsys, "--out")
     assert main(["simulate", str(tiny), "--out", str(tmp_path / "taken" / "sub")]) == 2
     one_error_line(capsys, "--out")
+
+
+def test_the_horizon_itself_is_a_valid_dt(tmp_path, tiny):
+    """The largest --dt: one step over the whole horizon (a longer one is refused above)."""
+    simulate_into(tiny, tmp_path / "out", "--engine", "time", "--dt", "12")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["dt"] == 12.0 and summary["horizon"] == 12.0
+
+
+@pytest.mark.parametrize("out, needle", [("", "--out: must not be empty"),
+                                         ("/", "--out: must not be the filesystem root"),
+                                         ("//..", "--out: must not be the filesystem root")])
+def test_out_must_name_a_folder_other_than_the_root(tmp_path, capsys, monkeypatch, tiny, out, needle):
+    monkeypatch.chdir(tmp_path)  # an empty --out used to write here
+    assert main(["simulate", str(tiny), "--out", out]) == 2
+    one_error_line(capsys, needle)
+    assert [p.name for p in tmp_path.iterdir()] == ["tiny.toml"]
+
+
+UNCREATABLE = Path("/proc/edmas-test/out")
+"""An --out that not even root can create (/proc takes no new folders)."""
+
+
+def uncreatable() -> bool:
+    try:
+        UNCREATABLE.parent.mkdir()
+    except OSError:
+        return True
+    UNCREATABLE.parent.rmdir()
+    return False
+
+
+@pytest.mark.skipif(not uncreatable(), reason=f"{UNCREATABLE.parent} can be created here")
+@pytest.mark.parametrize("command", [
+    ["simulate", "{m}"], ["run", "{m}", "--replications", "2", "--jobs", "1"],
+    ["optimize", "{m}", "--family", "fourier", "--iterations", "1"], ["reproduce", "case-i", "--quick"]])
+def test_an_out_that_cannot_be_created_is_a_one_line_error(capsys, tiny, command):
+    argv = [a.format(m=tiny) for a in command] + ["--out", str(UNCREATABLE)]
+    assert main(argv) == 2
+    line = one_error_line(capsys, str(UNCREATABLE))
+    assert line.startswith("edmas: error: --out: cannot write ")
+    assert not UNCREATABLE.parent.exists()  # nor, then, a staging folder in it
+
+
+@pytest.mark.parametrize("failure, about_out", [
+    (lambda staging: OSError(errno.ENOSPC, "No space left on device"), True),  # names no file
+    (lambda staging: PermissionError(errno.EACCES, "Permission denied", str(staging / "queues.png")),
+     True),
+    (lambda staging: FileNotFoundError(errno.ENOENT, "No such file or directory", "/elsewhere/in.toml"),
+     False),
+])
+def test_a_failed_write_is_an_out_error_and_leaves_nothing(tmp_path, capsys, monkeypatch, tiny,
+                                                            failure, about_out):
+    """An OSError about the outputs (a file in the staging folder, or the device full) is the
+    --out error; any other OSError is not the output's fault and propagates. Either way the
+    staging folder and the parents created for it are removed."""
+    raised = []
+
+    def fail_halfway(result, out_dir):
+        (out_dir / "events.csv").write_text("half")
+        raised.append(failure(out_dir))
+        raise raised[0]
+
+    monkeypatch.setattr("analysis.report.write_simulation", fail_halfway)
+    argv = ["simulate", str(tiny), "--out", str(tmp_path / "new" / "out")]
+    if about_out:
+        assert main(argv) == 2
+        one_error_line(capsys, "--out: cannot write", str(tmp_path / "new" / "out"), raised[0].strerror)
+    else:
+        with pytest.raises(FileNotFoundError, match="elsewhere"):
+            main(argv)
+    assert [p.name for p in tmp_path.iterdir()] == ["tiny.toml"]
+
+
+def test_a_failed_move_into_out_is_an_out_error(tmp_path, capsys, tiny):
+    """The last step, moving the files into an existing --out, can fail too (here a folder
+    stands where a file goes): one line, and no staging folder left beside --out."""
+    out = tmp_path / "out"
+    (out / "summary.json" / "inside").mkdir(parents=True)
+    assert main(["simulate", str(tiny), "--out", str(out)]) == 2
+    one_error_line(capsys, "--out: cannot write", str(out))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "tiny.toml"]
+    assert (out / "summary.json" / "inside").is_dir()
 
 
 def test_reproduce_checks_example_files_before_writing(tmp_path, capsys, monkeypatch):
@@ -236,6 +327,31 @@ def test_a_range_far_beyond_the_space_is_drawn(tmp_path):
     path.write_text(text.replace("range = 0.2", "range = 1e30", 1))
     simulate_into(path, tmp_path / "out")
     assert (tmp_path / "out" / "trajectories.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_during_simulate_removes_the_staging_folder(tmp_path, signum):
+    """SIGTERM and SIGHUP (e.g. from timeout) are handled as Ctrl-C: the staging folder is
+    removed, the status is 128 + the signal, and no resume hint is given (that is for run)."""
+    mission = tmp_path / "long.toml"
+    mission.write_text(TINY.replace("horizon = 12.0", "horizon = 100000.0"))  # 1e7 steps: minutes
+    command = [sys.executable, "-m", "analysis.cli", "simulate", str(mission), "--out",
+               str(tmp_path / "out"), "--engine", "time", "--dt", "0.01"]
+    proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".out.*.tmp")):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        time.sleep(0.3)  # into the simulation
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signum, err
+    assert err.splitlines() == [f"edmas: interrupted by {signal.Signals(signum).name}"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.toml"]
 
 
 def test_simulate_time_engine(tmp_path, tiny):
@@ -372,6 +488,33 @@ def test_a_bad_scheduler_is_a_one_line_error(tmp_path, tiny, capsys, monkeypatch
     assert main(["run", str(tiny), "--replications", "2", *flags, "--out", str(out)]) == 2
     one_error_line(capsys, needle)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("address", ["nonsense", "127.0.0.1:abc", "tcp://", "::::", "127.0.0.1:99999",
+                                     "127.0.0.1:0", "host:", ":8786", "tcp://a b:8786", "[zz]:8786",
+                                     "inproc://10.0.0.5/1234/1"])
+@pytest.mark.parametrize("command", [["run", "{m}", "--replications", "2"], ["reproduce", "case-i"]])
+def test_a_malformed_scheduler_address_is_refused_before_connecting(tmp_path, tiny, capsys,
+                                                                    monkeypatch, address, command):
+    def never(*args, **kwargs):
+        raise AssertionError("must not connect")
+
+    monkeypatch.setattr("distributed.Client", never)
+    out = tmp_path / "never"
+    argv = [a.format(m=tiny) for a in command] + ["--scheduler", address, "--out", str(out)]
+    assert main(argv) == 2
+    line = one_error_line(capsys, f"--scheduler: {address}: not a Dask scheduler address")
+    assert "Dask scheduler address (" in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address", ["tcp://10.0.0.5:8786", "10.0.0.5:8786", "localhost:1",
+                                     "tls://sched.example.org:65535", "tcp://[::1]:8786",
+                                     "ws://my_scheduler:8786"])
+def test_well_formed_scheduler_addresses_pass_the_check(address):
+    from analysis.runner import check_scheduler_address
+
+    check_scheduler_address(address)
 
 
 def test_the_parser_choices_are_the_library_s():

@@ -78,6 +78,24 @@ def test_time_driven_crh_from_the_command_line(tmp_path):
     assert summary["event_counts"]["multiple-immediate-target"] == 0
 
 
+def test_a_period_under_the_shortest_alarm_is_refused(tmp_path, capsys):
+    """A --period below the shortest alarm the model sets (the fastest agent flying MIN_ALARM of
+    the space) used to re-solve at that pace for ever; it is refused, naming the minimum."""
+    from models.mission import load_mission
+    from models.mrcp import MIN_ALARM
+
+    mission = load_mission(EXAMPLE)
+    (x0, x1), (y0, y1) = mission.space
+    shortest = MIN_ALARM * max(x1 - x0, y1 - y0) / max(a.speed for a in mission.agents)  # by hand
+    for period in ("1e-300", repr(shortest * 0.99)):
+        assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "never"), "--replan", "time",
+                     "--period", period]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"edmas: error: --period: {period} is shorter")
+        assert f"{shortest:.3g}" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("args, message", [
     (["--replan", "time"], "--period: required"),
     (["--period", "2"], "--period: only applies"),
