@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from des.errors import SimulationError
+from models.spec import MAX_HARMONICS, MAX_SEQUENCE_ELLIPSES
 
 METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 """The objective terms recorded per replication by ``edmas run``."""
@@ -208,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--aim", choices=AIMS,
                      help="built start curves reach toward the centroid of the agent's targets or "
                      "the farthest of them (default: centroid; farthest for --family ellipses)")
-    opt.add_argument("--harmonics", type=_positive_int, metavar="N",
+    opt.add_argument("--harmonics", type=_harmonics, metavar="N",
                      help="harmonics of a built Fourier start curve (default 2; --family fourier)")
     opt.add_argument("--iterations", type=_positive_int, default=50, metavar="N",
                      help="maximum number of iterations (default 50)")
@@ -710,6 +711,7 @@ _positive_float = _bounded(_finite, lambda v: v > 0, "a finite number > 0")
 _nonnegative_float = _bounded(_finite, lambda v: v >= 0, "a finite number >= 0")
 _unit_float = _bounded(_finite, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 _half_float = _bounded(_finite, lambda v: 0.0 <= v < 0.5, "in [0, 0.5)")
+_harmonics = _bounded(_int, lambda v: 1 <= v <= MAX_HARMONICS, f"an integer in 1..{MAX_HARMONICS}")
 
 
 def _out_folder(text: str) -> Path:
@@ -724,13 +726,13 @@ def _out_folder(text: str) -> Path:
 
 
 def _ellipses_count(text: str) -> int | str:
-    """``--ellipses``: an integer >= 1 or ``auto``."""
+    """``--ellipses``: an integer in 1..MAX_SEQUENCE_ELLIPSES or ``auto``."""
     if text == "auto":
         return text
-    try:
-        return _positive_int(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 or auto, got {text!r}") from None
+    if not re.fullmatch(r"[0-9]+", text) or not 1 <= int(text) <= MAX_SEQUENCE_ELLIPSES:
+        raise argparse.ArgumentTypeError(f"must be an integer in 1..{MAX_SEQUENCE_ELLIPSES} or auto, "
+                                         f"got {text!r}")
+    return int(text)
 
 
 def _rephrase(message: str) -> str:

@@ -31,6 +31,8 @@ from models.motion import MAX_LOOP_LEGS, curve_shape, loop_legs
 from models.spec import (
     COLLECTION_OBJECTIVES,
     FOURIER_MAX_RATIO_TERM,
+    MAX_HARMONICS,
+    MAX_SEQUENCE_ELLIPSES,
     AgentSpec,
     ArrivalSpec,
     BaseSpec,
@@ -91,6 +93,12 @@ _MAX_RATE = 1e9
 """Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
 mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""
 _MAX_AMOUNT = 1e30
+_MAX_FACTOR = 1e30
+"""Weights and penalty multipliers are at most this, so that J stays finite."""
+_MAX_ANGLE = 1e6
+"""Angles (radians) are at most this in magnitude: beyond, rounding loses the angle."""
+_FREQUENCY_RANGE = (1e-6, 1e6)
+"""A Fourier frequency lies in this range: outside it a lap is too long or too short to sample."""
 """Data amounts (initial queues, packet sizes) are at most this, so that the normalizer M_X
 (Section 4.1.7, the data that can arrive) stays finite."""
 _MAX_PACKETS = 1e6
@@ -99,7 +107,7 @@ _MAX_BREAKPOINTS = 1e7
 """Breakpoints of a piecewise-linear rate over the horizon at most: each is drawn at the start."""
 _MAX_HORIZON = 1e7
 """The objective is integrated on Gauss-Legendre panels of at most 0.25 time units
-(:data:`models.harvesting.QUAD_PANEL`): a longer horizon takes over 4e7 of them (minutes)."""
+(:data:`models.harvesting.QUAD_PANEL`): a longer horizon takes over 4e7 of them (hours)."""
 _MIN_CROSSING = 1e-12
 """An agent takes at least this many time units to cross the space's larger side: a faster one
 would have its event times lost to rounding (or overflow its velocity)."""
@@ -370,7 +378,8 @@ def _target(value: object, where: str, space: _Space, n_agents: int, horizon: fl
         arrival=_arrival(_required(table, "arrival", where), f"{where}.arrival", horizon),
         initial=_bounded(_nonnegative(table.get("initial", 0.0), f"{where}.initial"), f"{where}.initial",
                          0.0, _MAX_AMOUNT, "the normalizer M_X (Section 4.1.7) would overflow"),
-        weight=_positive(table.get("weight", 1.0), f"{where}.weight"),
+        weight=_bounded(_positive(table.get("weight", 1.0), f"{where}.weight"), f"{where}.weight",
+                        0.0, _MAX_FACTOR, "J would overflow"),
     )
 
 
@@ -407,17 +416,26 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
         return _ellipse(table, where, space)
     if kind == "ellipses":
         items = _tables(_required(table, "ellipses", where), f"{where}.ellipses")
+        if len(items) > MAX_SEQUENCE_ELLIPSES:
+            raise MissionError(f"{where}.ellipses", f"{len(items)} ellipses, more than "
+                                                    f"{MAX_SEQUENCE_ELLIPSES}: each adds its lap tables")
         ellipses = tuple(_ellipse(_fields(item, f"{where}.ellipses[{k}]", _ELLIPSE_KEYS),
                                   f"{where}.ellipses[{k}]", space) for k, item in enumerate(items))
-        return EllipseSequenceSpec(ellipses, _nonnegative(table.get("multiplier", 1.0),
-                                                          f"{where}.multiplier"))
+        multiplier = _bounded(_nonnegative(table.get("multiplier", 1.0), f"{where}.multiplier"),
+                              f"{where}.multiplier", 0.0, _MAX_FACTOR, "J would overflow")
+        return EllipseSequenceSpec(ellipses, multiplier)
     frequency = _positive_pair(_required(table, "frequency", where), f"{where}.frequency")
+    _bounded(frequency, f"{where}.frequency", *_FREQUENCY_RANGE,
+             "a lap would be too long or too short to sample")
     _check_closes(frequency, f"{where}.frequency")
     series = {key: _numbers(_required(table, key, where), f"{where}.{key}")
               for key in ("a", "b", "phase_x", "phase_y")}
     for amplitudes, phases in (("a", "phase_x"), ("b", "phase_y")):
         if not series[amplitudes]:
             raise MissionError(f"{where}.{amplitudes}", "needs at least one amplitude")
+        if len(series[amplitudes]) > MAX_HARMONICS:
+            raise MissionError(f"{where}.{amplitudes}", f"{len(series[amplitudes])} harmonics, more "
+                                                        f"than {MAX_HARMONICS}: the lap tables grow with them")
         if len(series[phases]) != len(series[amplitudes]):
             raise MissionError(f"{where}.{phases}",
                                f"needs one phase per amplitude in {amplitudes} "
@@ -437,7 +455,9 @@ def _ellipse(table: Mapping[str, Any], where: str, space: _Space) -> EllipseSpec
     _bounded(axes, f"{where}.axes", _MIN_RANGE * space.scale, math.inf,
              f"an axis under {_MIN_RANGE:g} of the space's larger side is numerically zero")
     return EllipseSpec(center=_pair(_required(table, "center", where), f"{where}.center"), axes=axes,
-                       orientation=_number(table.get("orientation", 0.0), f"{where}.orientation"))
+                       orientation=_bounded(_number(table.get("orientation", 0.0), f"{where}.orientation"),
+                                            f"{where}.orientation", -_MAX_ANGLE, _MAX_ANGLE,
+                                            "rounding would lose the angle"))
 
 
 def _check_closes(frequency: Point, where: str) -> None:

@@ -14,6 +14,11 @@ Point = tuple[float, float]
 
 FOURIER_MAX_RATIO_TERM = 12
 """A Fourier curve closes only if f_x / f_y = p / q with integers p, q <= this bound."""
+MAX_HARMONICS = 50
+"""Harmonics of a Fourier curve (4.74) at most: the lap tables grow with them (50 take 1.3 GB
+and 6.5 s an iteration on Case I)."""
+MAX_SEQUENCE_ELLIPSES = 50
+"""Ellipses of one agent's sequence (Section 4.3) at most: each adds its lap tables."""
 
 COLLECTION_OBJECTIVES = ("P3.1", "P3.2")
 """Objectives of a collection mission (Chapter 3): P3.1 (3.25) scores J1 alone, P3.2 (3.59)

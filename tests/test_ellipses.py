@@ -74,6 +74,10 @@ def test_format_round_trip_and_defaults():
     ({"ellipses": [{"center": [5, 6], "axes": [1, 1], "orient": 0}]}, "agents[0].motion.ellipses[0].orient"),
     ({"ellipses": [{"center": [5, 9.5], "axes": [1, 1]}]}, "agents[0].motion.ellipses[0]"),
     ({"ellipses": TWO_TABLES, "multiplier": -1}, "agents[0].motion.multiplier"),
+    ({"ellipses": TWO_TABLES, "multiplier": 1e308}, "agents[0].motion.multiplier"),  # J was inf
+    ({"ellipses": TWO_TABLES * 26}, "agents[0].motion.ellipses"),  # 52 > MAX_SEQUENCE_ELLIPSES
+    ({"ellipses": [{"center": [5, 6], "axes": [1, 1], "orientation": 1e308}]},
+     "agents[0].motion.ellipses[0].orientation"),  # sin(2 phi) was nan
     ({"ellipses": TWO_TABLES, "harmonics": 2}, "agents[0].motion.harmonics"),
 ])
 def test_format_errors_name_the_field(motion, field):
