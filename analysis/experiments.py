@@ -57,9 +57,10 @@ class Experiment:
     examples: tuple[str, ...] = ()
 
     def check_inputs(self) -> None:
-        """Raise :class:`ExperimentError` if an example file it needs cannot be found."""
+        """Raise :class:`ExperimentError` if an example file it needs is missing or is not a
+        valid mission of its kind."""
         for filename in self.examples:
-            find_example(filename)
+            load_example(filename)
 
 
 _REGISTRY: dict[str, Experiment] = {}
@@ -105,14 +106,37 @@ def run_experiment(experiment: Experiment, out_dir: Path, quick: bool) -> Experi
 
 
 def find_example(filename: str) -> Path:
-    """Locate ``examples/<filename>``: first under the current directory (an installed, non-
-    editable package does not contain the examples), then in the source tree of this package."""
-    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
+    """Locate ``examples/<filename>``: first in the source tree of this package (so that a
+    user's own ``examples/`` folder never replaces the thesis's missions), then under the
+    current directory (an installed, non-editable package does not contain the examples)."""
+    for root in (Path(__file__).resolve().parents[1], Path.cwd()):
         path = root / "examples" / filename
         if path.is_file():
             return path
     raise ExperimentError(f"examples/{filename}: not found under the current directory or the "
                           "edmas source tree; run from the repository root")
+
+
+EXAMPLE_KINDS = {"case-i.toml": "harvesting", "case-ii.toml": "harvesting",
+                 "case-iii.toml": "harvesting", "chapter3-case1.toml": "collection",
+                 "chapter3-case2.toml": "collection", "mrcp-random.toml": "mrcp"}
+"""The mission kind of each file in ``examples/``."""
+
+
+def load_example(filename: str) -> Any:
+    """``examples/<filename>`` as a validated mission of its :data:`EXAMPLE_KINDS` kind; anything
+    else is an ExperimentError naming the file."""
+    from models.mission import MissionError, load_mission
+
+    path = find_example(filename)
+    try:
+        mission = load_mission(path)
+    except MissionError as exc:  # a file-level error already starts with the path
+        raise ExperimentError(str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}") from None
+    if mission.kind != EXAMPLE_KINDS[filename]:
+        raise ExperimentError(f"{path}: kind {mission.kind!r}, where the example is "
+                              f"{EXAMPLE_KINDS[filename]!r}")
+    return mission
 
 
 # --- Chapter 4, Section 4.4: Cases I-III --------------------------------------------------------
@@ -157,14 +181,9 @@ def run_case(name: str, out_dir: Path, stochastic: bool = False) -> ExperimentOu
     objective beside the thesis's values for the same case. With ``stochastic``, also simulate
     the same mission with every inflow replaced by a random piecewise-linear rate of the same
     mean (thesis Case III), reported in the column ``edmas_stochastic``."""
-    from models.mission import MissionError, load_mission
     from models.simulate import simulate
 
-    path = find_example(f"{name}.toml")
-    try:
-        mission = load_mission(path)
-    except MissionError as exc:
-        raise ExperimentError(f"{path}: {exc}") from None
+    mission = load_example(f"{name}.toml")
     seed = mission.seed if mission.seed is not None else 0
     result = simulate(mission, engine="event", seed=seed)
     figures = [f"{name}-trajectories.png", f"{name}-queues.png"]

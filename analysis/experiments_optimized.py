@@ -29,7 +29,7 @@ from analysis.experiments import (
     CASE_REFERENCES,
     ExperimentError,
     ExperimentOutput,
-    find_example,
+    load_example,
     register,
     with_stochastic_inflow,
 )
@@ -47,17 +47,6 @@ FRESH_SEEDS = 5
 HARMONICS = 2
 """Fourier harmonics of the start curves (``starting_mission``)."""
 TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
-
-
-def load_example(filename: str) -> Any:
-    """``examples/<filename>`` as a validated mission; a bad file is an ExperimentError."""
-    from models.mission import MissionError, load_mission
-
-    path = find_example(filename)
-    try:
-        return load_mission(path)
-    except MissionError as exc:
-        raise ExperimentError(f"{path}: {exc}") from None
 
 
 def iteration_budget(name: str, quick: bool) -> int:

@@ -229,6 +229,31 @@ def test_reproduce_checks_example_files_before_writing(tmp_path, capsys, monkeyp
     assert not (tmp_path / "new").exists()
 
 
+def test_every_example_has_its_listed_kind():
+    shipped = {path.name for path in (Path(experiments.__file__).resolve().parents[1] / "examples").glob("*.toml")}
+    assert shipped == set(experiments.EXAMPLE_KINDS)
+    for filename, kind in experiments.EXAMPLE_KINDS.items():
+        assert experiments.load_example(filename).kind == kind
+
+
+def test_an_example_of_another_kind_or_malformed_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    """The project's examples come first; a folder found elsewhere (a non-editable install,
+    run from a folder of the user's) is checked: an MRCP file as case-i.toml was a traceback,
+    and a malformed one named its path twice."""
+    (tmp_path / "examples").mkdir()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(experiments, "__file__", str(tmp_path / "pkg" / "analysis" / "experiments.py"))
+    source = Path(__file__).resolve().parents[1] / "examples"
+    (tmp_path / "examples" / "case-i.toml").write_text((source / "mrcp-random.toml").read_text())
+    assert main(["reproduce", "case-i", "--quick", "--out", str(tmp_path / "out")]) == 2
+    one_error_line(capsys, "case-i.toml: kind 'mrcp', where the example is 'harvesting'")
+    (tmp_path / "examples" / "case-i.toml").write_text("kind = \n")
+    assert main(["reproduce", "case-i", "--quick", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("case-i.toml") == 1 and "invalid TOML" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_failing_experiment_leaves_nothing_behind(tmp_path, monkeypatch):
     def broken(out_dir, quick):
         (out_dir / "half.png").write_bytes(b"")
