@@ -93,14 +93,14 @@ _MAX_RATE = 1e9
 """Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
 mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""
 _MAX_AMOUNT = 1e30
+"""Data amounts (initial queues, packet sizes) are at most this, so that the normalizer M_X
+(Section 4.1.7, the data that can arrive) stays finite."""
 _MAX_FACTOR = 1e30
 """Weights and penalty multipliers are at most this, so that J stays finite."""
 _MAX_ANGLE = 1e6
 """Angles (radians) are at most this in magnitude: beyond, rounding loses the angle."""
 _FREQUENCY_RANGE = (1e-6, 1e6)
 """A Fourier frequency lies in this range: outside it a lap is too long or too short to sample."""
-"""Data amounts (initial queues, packet sizes) are at most this, so that the normalizer M_X
-(Section 4.1.7, the data that can arrive) stays finite."""
 _MAX_PACKETS = 1e6
 """Poisson packets expected over the horizon at most: each one is an event."""
 _MAX_BREAKPOINTS = 1e7

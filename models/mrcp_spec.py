@@ -146,7 +146,7 @@ def _target(value: object, where: str, space: Any) -> RewardTargetSpec:
 
 
 def _radius(value: object, where: str) -> float:
-    """A capture radius s_i: one over _MAX_COORDINATE overflows its square in the entry times."""
+    """A capture radius s_i, at most :data:`models.mission._MAX_COORDINATE`."""
     return _bounded(_nonnegative(value, where), where, 0.0, _MAX_COORDINATE,
                     f"a radius over {_MAX_COORDINATE:g} overflows its square in the capture times")
 

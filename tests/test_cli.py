@@ -362,8 +362,10 @@ def test_a_signal_during_simulate_removes_the_staging_folder(tmp_path, signum):
     mission.write_text(TINY.replace("horizon = 12.0", "horizon = 100000.0"))  # 1e7 steps: minutes
     command = [sys.executable, "-m", "analysis.cli", "simulate", str(mission), "--out",
                str(tmp_path / "out"), "--engine", "time", "--dt", "0.01"]
+    # a shell without job control starts background jobs with SIGINT ignored, and Python then
+    # keeps it ignored: give the child the default disposition, as a terminal would
     proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while not list(tmp_path.glob(".out.*.tmp")):
