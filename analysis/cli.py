@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Gradient descent (thesis (4.38)) on the ellipse or "
                               "Fourier parameters of every agent's trajectory; writes "
                               "optimized.toml, history.csv, summary.json and figures into --out.")
-    opt.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
+    opt.add_argument("mission", type=_mission_file, metavar="MISSION.toml", help="mission file")
     opt.add_argument("--out", type=_out_folder, required=True, metavar="DIR", help="output folder")
     opt.add_argument("--family", choices=FAMILIES, required=True,
                      help="trajectory family: ellipse (4.70), fourier (4.74), or ellipses: "
@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
+    parser.add_argument("mission", type=_mission_file, metavar="MISSION.toml", help="mission file")
     parser.add_argument("--out", type=_out_folder, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--engine", choices=ENGINES, default="event",
                         help="event-driven (default) or time-driven reference engine")
@@ -712,6 +712,13 @@ _nonnegative_float = _bounded(_finite, lambda v: v >= 0, "a finite number >= 0")
 _unit_float = _bounded(_finite, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 _half_float = _bounded(_finite, lambda v: 0.0 <= v < 0.5, "in [0, 0.5)")
 _harmonics = _bounded(_int, lambda v: 1 <= v <= MAX_HARMONICS, f"an integer in 1..{MAX_HARMONICS}")
+
+
+def _mission_file(text: str) -> Path:
+    """``MISSION.toml``: a path, not empty (``Path("")`` would be the current folder)."""
+    if not text:
+        raise argparse.ArgumentTypeError("must not be empty")
+    return Path(text)
 
 
 def _out_folder(text: str) -> Path:

@@ -610,10 +610,14 @@ def _objective(table: Mapping[str, Any], kind: str) -> str:
 def load_mission(path: str | os.PathLike[str]) -> MissionSpec | MrcpMissionSpec:
     """Read and validate a TOML mission file. ``name`` defaults to the file's stem. Unreadable
     files and TOML syntax errors raise :class:`MissionError` too (field: the file, with
-    ``:line:column`` when the TOML decoder gives one)."""
+    ``:line:column`` when the TOML decoder gives one). A UTF-8 byte-order mark is skipped."""
+    if not os.fspath(path):
+        raise MissionError("MISSION.toml", "the path is empty")
     file = Path(path)
+    if file.exists() and not file.is_file():  # a folder, or a pipe that would block the read
+        raise MissionError(str(file), "not a file")
     try:
-        text = file.read_bytes().decode("utf-8")
+        text = file.read_bytes().decode("utf-8-sig")
     except FileNotFoundError:
         raise MissionError(str(file), "no such file") from None
     except OSError as exc:

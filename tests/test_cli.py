@@ -111,6 +111,8 @@ def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, c
     (["simulate", "{m}", "--out", "{o}", "--frobnicate"], "--frobnicate"),
     (["simulate", "{m}"], "--out"),
     (["simulate", "{d}/missing.toml", "--out", "{o}"], "missing.toml"),
+    (["simulate", "", "--out", "{o}"], "MISSION.toml: must not be empty"),  # was "." (the cwd)
+    (["simulate", "{d}", "--out", "{o}"], "not a file"),
     (["run", "{m}", "--out", "{o}", "--replications", "-3"], "--replications"),
     (["run", "{m}", "--out", "{o}", "--replications", "x"], "--replications"),
     (["run", "{m}", "--out", "{o}", "--replications", "2", "--jobs", "0"], "--jobs"),

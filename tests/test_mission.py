@@ -5,6 +5,7 @@ kind of bad input is rejected with a one-line MissionError naming the offending 
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -601,6 +602,28 @@ def test_missing_file(tmp_path: Path) -> None:
         load_mission(path)
     assert info.value.field == str(path) and "no such file" in info.value.problem
     assert_one_line(info.value)
+
+
+@pytest.mark.parametrize("kind", ["folder", "pipe", "empty path"])
+def test_a_path_that_is_not_a_file_is_refused_without_reading(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "m.toml"
+    if kind == "folder":
+        path.mkdir()
+    elif kind == "pipe":
+        os.mkfifo(path)  # reading it would block for ever
+    else:
+        path = ""
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert info.value.field == (str(path) if path else "MISSION.toml")
+    assert info.value.problem == ("the path is empty" if kind == "empty path" else "not a file")
+
+
+def test_a_byte_order_mark_is_skipped(tmp_path: Path) -> None:
+    (tmp_path / "plain").mkdir()
+    path = tmp_path / "m.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + VALID.encode("utf-8"))  # as some Windows editors save
+    assert load_mission(path) == load_mission(write(tmp_path / "plain", VALID, "m.toml"))
 
 
 def test_mission_error_is_a_value_error_on_one_line() -> None:
