@@ -48,7 +48,6 @@ import numpy as np
 import pandas as pd
 
 from models.mission import MissionError, validate
-from models.motion import curve_shape
 from models.spec import AgentSpec, EllipseSequenceSpec, EllipseSpec, FourierSpec, MissionSpec
 from policies.ipa import simulate_with_gradient
 from policies.trajectories import agent_theta, theta_of, with_theta
@@ -355,12 +354,12 @@ def start_curve(mission: MissionSpec, j: int, family: str, harmonics: int,
         if family == "ellipses":
             motion = EllipseSequenceSpec(tuple(_curve("ellipse", anchor, u, a, 0.5 * a, 1, 0.0)
                                                for u, a in loops))
-            start = tuple(float(x) for x in anchor)
         else:
             (u, a), = loops
             motion = _curve(family, anchor, u, a, 0.5 * a, harmonics, 0.01 * L)
-            start = tuple(float(x) for x in curve_shape(motion, tuple(anchor)).point(0.0))
-        candidate = dataclasses.replace(agent, motion=motion, start=start)
+        # every curve passes the anchor at rho = 0; its computed point there can round to just
+        # outside a space whose corner the anchor is
+        candidate = dataclasses.replace(agent, motion=motion, start=tuple(float(x) for x in anchor))
         agents = list(mission.agents)
         agents[j] = candidate
         try:

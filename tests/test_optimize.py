@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from models.mission import load_mission, mission_from_dict, validate
+from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
 from models.spec import EllipseSpec, FourierSpec
 from policies.ipa import simulate_with_gradient
 from policies.optimize import ellipse_mask, optimize, starting_mission
@@ -152,6 +153,22 @@ def test_starting_curves_are_valid_for_the_example_missions():
         {"speed": 1.0, "deliver_rate": 100.0, "motion": {"kind": "fourier", "frequency": [1, 1],
          "a": [1.5], "b": [1.0], "phase_x": [-1.5], "phase_y": [-0.5]}}]}), "fourier", 4)
     assert agent_theta(kept.agents[0]).tolist() == [1.5, 1.0, -1.5, -0.5]
+
+
+@pytest.mark.parametrize("family", ["ellipse", "fourier", "ellipses"])
+def test_start_curves_start_exactly_at_the_base(family):
+    """Every start curve passes the base at rho = 0, and its agent starts there exactly: the
+    curve's computed point rounded to just outside a space whose corner is the base, and the
+    error named agents[0].start instead of the curve that cannot fit there."""
+    mission = load_mission(ROOT / "examples" / "case-i.toml")
+    start = starting_mission(mission, family)
+    assert all(agent.start == mission.base.position for agent in start.agents)
+    data = tomllib.loads(dump_toml(mission))
+    data["base"]["position"] = [0.0, 0.0]
+    cornered = mission_from_dict(data)
+    with pytest.raises(MissionError) as info:
+        starting_mission(cornered, family)
+    assert info.value.field == "agents[0].motion" and "no start curve" in info.value.problem
 
 
 def test_optimize_refuses_a_mission_without_curves():
