@@ -26,7 +26,7 @@ from models.mission import MissionError, mission_from_dict  # noqa: E402
 from models.mrcp import run_mrcp  # noqa: E402
 from models.simulate import simulate  # noqa: E402
 from policies.crh import Crh  # noqa: E402
-from test_robustness import CASES, EXAMPLES, REPLACEMENTS, SCALES, _scalars  # noqa: E402
+from test_robustness import CASES, EXAMPLES, REPLACEMENTS, SCALES, _parent, _scalars  # noqa: E402
 
 
 class Timeout(Exception):
@@ -36,17 +36,11 @@ class Timeout(Exception):
 def mutants(data: dict):
     """(path, value, mutated data) for every scalar of ``data`` and every replacement or scale."""
     for path in sorted(_scalars(data), key=repr):
-        parent = data
-        for key in path[:-1]:
-            parent = parent[key]
-        value = parent[path[-1]]
+        value = _parent(data, path)[path[-1]]
         numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
         for new in list(REPLACEMENTS) + ([value * s for s in SCALES] if numeric else []):
             mutant = copy.deepcopy(data)
-            target = mutant
-            for key in path[:-1]:
-                target = target[key]
-            target[path[-1]] = copy.deepcopy(new)
+            _parent(mutant, path)[path[-1]] = copy.deepcopy(new)
             yield path, new, mutant
 
 

@@ -48,6 +48,13 @@ def _scalars(data, path=()):
             yield path + (key,)
 
 
+def _parent(data, path):
+    """The table or array that holds the value at key path ``path`` of ``data``."""
+    for key in path[:-1]:
+        data = data[key]
+    return data
+
+
 @st.composite
 def mutated(draw):
     """An example mission with one or two of its values scaled by up to 1e9 either way, replaced
@@ -55,9 +62,7 @@ def mutated(draw):
     data = tomllib.loads((EXAMPLES / f"{draw(st.sampled_from(CASES))}.toml").read_text())
     for _ in range(draw(st.integers(1, 2))):
         path = draw(st.sampled_from(sorted(_scalars(data), key=repr)))
-        parent = data
-        for key in path[:-1]:
-            parent = parent[key]
+        parent = _parent(data, path)
         value, how = parent[path[-1]], draw(st.integers(0, 5))
         if how == 0 and isinstance(parent, dict):
             del parent[path[-1]]
@@ -71,10 +76,7 @@ def mutated(draw):
 def _mrcp_random_with(path: tuple, value: object) -> dict:
     """mrcp-random with the value at ``path`` replaced: the cases the property found."""
     data = tomllib.loads((EXAMPLES / "mrcp-random.toml").read_text())
-    parent = data
-    for key in path[:-1]:
-        parent = parent[key]
-    parent[path[-1]] = value
+    _parent(data, path)[path[-1]] = value
     return data
 
 
