@@ -571,12 +571,9 @@ def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
     if args.engine == "event" and args.dt is not None:
         raise UsageError("--dt: only applies to --engine time")
     if args.engine == "time":
-        if args.dt > mission.horizon:  # the run would be one step, or none when dt > 1e9 T
-            raise UsageError(f"--dt: {args.dt!r} is longer than the mission's horizon "
-                             f"{mission.horizon!r}")
         try:
             steps(mission.horizon, args.dt)
-        except ValueError as exc:  # "dt: ... more than 1e+07"
+        except ValueError as exc:  # "dt: ... longer than ..." or "dt: ... more than 1e+07"
             raise UsageError(f"--{exc}") from None
     return args.engine, args.dt
 

@@ -23,9 +23,12 @@ MAX_STEPS = 10**7
 
 def steps(horizon: float, dt: float) -> int:
     """The number of steps of :func:`run_fixed_step` over [0, horizon]; ValueError if dt is not
-    positive or the steps are more than :data:`MAX_STEPS`."""
+    positive, is longer than the horizon (one step, or none once dt > 1e9 horizon), or the steps
+    are more than :data:`MAX_STEPS`."""
     if not dt > 0.0:
         raise ValueError(f"dt: must be positive, got {dt}")
+    if dt > horizon:
+        raise ValueError(f"dt: {dt!r} is longer than the mission's horizon {horizon!r}")
     n = int(np.ceil(horizon / dt - 1e-9))
     if n > MAX_STEPS:
         raise ValueError(f"dt: {dt!r} takes {n:.3g} steps over the horizon {horizon!r}, "

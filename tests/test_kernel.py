@@ -677,6 +677,11 @@ class TestFixedStep:
         assert sum(h for _, h in model.steps) == pytest.approx(1.0, abs=1e-15)
         assert steps(1.0, 0.3) == 4 and steps(1.0, 0.25) == 4
 
+    def test_a_step_longer_than_the_horizon_is_an_error(self):
+        assert steps(1.0, 1.0) == 1  # one step over the whole horizon is the longest
+        with pytest.raises(ValueError, match="longer than"):  # it ran none, and J = 0
+            run_fixed_step(None, 1.0, 1e15)
+
     def test_too_many_steps_is_an_error_not_a_hang(self):
         with pytest.raises(ValueError, match="more than 1e\\+07"):
             run_fixed_step(None, 50.0, 1e-12)
