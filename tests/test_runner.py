@@ -6,6 +6,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import json
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -133,3 +135,17 @@ def test_header(tmp_path):
     run_replications(toy, [], tmp_path / "runs.csv", METRICS, progress=False)
     assert (tmp_path / "runs.csv").read_text() == ",".join(columns(METRICS)) + "\n"
     assert columns(METRICS) == ["replication", "seed", "J", "J1", "J2", "wall_time_s", "error"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077], ids=["022", "077"])
+def test_records_get_the_permissions_of_an_ordinary_file(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        run_replications(toy, [0, 1], tmp_path / "runs.csv", METRICS, config={"k": 1},
+                         progress=False)
+        (tmp_path / "plain").write_text("")
+    finally:
+        os.umask(old)
+    expected = stat.S_IMODE((tmp_path / "plain").stat().st_mode)
+    for name in ("runs.csv", "runs.json"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == expected == 0o666 & ~umask
