@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "for the next one due (wait)")
     crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
                      help="h_k: to the first multiple-immediate-target event (mit, default, "
-                     "(2.22)) or H_k itself (planning)")
+                     "(2.24)) or H_k itself (planning)")
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",

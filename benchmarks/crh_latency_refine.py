@@ -1,5 +1,5 @@
 """Which reward-to-go refinement shortens table-2.1's tours, side by side in one run: the
-greedy tours (2.25)-(2.27) as the thesis, improved by 2-opt on their travel cost (``refine =
+greedy tours (2.26)-(2.27) as the thesis, improved by 2-opt on their travel cost (``refine =
 "2opt"``, the table's refined columns), by 2-opt and Or-opt alternated on it (``refine =
 "2opt-oropt"``: a better estimate of the tour's travel cost, thesis 5.1.1's "heuristic
 methods"), or improved by 2-opt on the sum of collection times

@@ -6,7 +6,7 @@ and which of the thesis's 33 numbers they are within 1 of.
 
 The variants: when a newly sensed target triggers a decision (``sensed`` "replan", the
 default) or waits for the next one due ("wait"); h_k to the first multiple-immediate-target
-event (``action_horizon`` "mit", (2.22), the default) or H_k itself ("planning"); and, for the
+event (``action_horizon`` "mit", (2.24), the default) or H_k itself ("planning"); and, for the
 limited-range agent, a sensor read at the decisions only (a target counts once it is within
 range at a decision time; sensing triggers a decision only when none is due).
 

@@ -17,7 +17,7 @@ kind                       exogenous  meaning
 ``collected``              no         agent j comes within s_i of target i and collects it
 ``home``                   no         agent j, sent home, reaches the base and stops there
 ``multiple-immediate-      no         the controller's action horizon ends at a
-target``                              multiple-immediate-target event (2.22)
+target``                              multiple-immediate-target event (2.24)
 ``horizon``                no         the controller's action horizon ends with no such event
                                       (h_k = H_k), or the period of a time-driven controller
 ``mission-end``            no         the deadline T, or the mission is complete (no target
@@ -57,7 +57,7 @@ MIN_RADIUS = 1e-9
 a point target reaches it despite rounding (a zero radius is a zero-length contact)."""
 MIN_ALARM = 1e-9
 """An alarm fires no sooner than the time to fly this fraction of the space (a temporal
-regularization of the action horizon (2.22)). A target within rounding of its capture circle
+regularization of the action horizon (2.24)). A target within rounding of its capture circle
 that the controller does not head for (not active, or passed tangentially) keeps H_k (2.12)
 near 1e-15, and an alarm at H_k, or at now (coincident targets: H_k below the clock's float
 spacing), would bring decision after decision without time advancing (a Zeno execution)."""

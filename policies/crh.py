@@ -5,16 +5,16 @@ At each decision time t_k the controller solves P_k (2.7) over the finite joint 
 targets (2.19), found by Lemma 2.1 (or, with ``active = "exact"``, by (2.19) itself); joint
 controls that send two agents to the same active target are skipped (Section 2.9). A control is
 scored by its immediate reward J_I (2.15) plus the reward-to-go: the aggregate J_A (2.29) of each
-agent's greedy travel-cost tour (2.25)-(2.28) over its relative-proximity partition (2.24), after
+agent's greedy travel-cost tour (2.26)-(2.28) over its relative-proximity partition (2.25), after
 ``lookahead`` levels of the look-ahead tree (Algorithms 1 and 2; ``lookahead = 1`` is the one-step
-controller (2.32)).
+controller (2.35)).
 With ``refine = "2opt"`` each greedy tour is improved by 2-opt on its travel cost before it is
 scored (the better reward-to-go estimate the thesis suggests in 5.1.1; ``"2opt-oropt"`` adds
 Or-opt moves). Beyond the thesis,
 ``tree = "visits"`` makes each look-ahead level run to the next collection, ``headings = "all"``
 branches over every open target, and a bound prunes subtrees that cannot change the decision.
 
-The chosen headings are held for the action horizon h_k (2.22): until the first
+The chosen headings are held for the action horizon h_k (2.24): until the first
 multiple-immediate-target event, or H_k, or an earlier event (a collection, a new or newly
 sensed target, a failure), which all trigger a new decision (a newly sensed target only when no
 decision is due yet, with ``sensed = "wait"``); a decision that finds the agents
@@ -40,6 +40,7 @@ from models.mrcp_spec import discount
 from policies.crh_terms import (
     active_targets,
     arc_targets,
+    check_neighbour_count,
     distances,
     multiple_immediate_target_time,
     partition,
@@ -67,7 +68,7 @@ class CrhParams:
     """``lookahead`` K of Algorithm 2; ``gamma`` and ``neighbours`` (K nearest targets) of the
     sparsity factor (2.17); ``delta`` (Delta) and ``b`` of the relative proximity (2.9)-(2.11);
     ``replan`` "event" (default) or "time" with its ``period``; ``refine`` "none" (the greedy
-    tours (2.25)-(2.27)), "2opt" (those tours improved by 2-opt, thesis 5.1.1) or "2opt-oropt"
+    tours (2.26)-(2.27)), "2opt" (those tours improved by 2-opt, thesis 5.1.1) or "2opt-oropt"
     (by 2-opt and Or-opt alternated, a stronger estimate of the same kind); ``active``
     "lemma" (the active sets by Lemma 2.1 (2.23), as the thesis) or "exact" (by their
     definition (2.19), the lower envelope of the travel costs on F_j); ``tree`` "hops" (a
@@ -78,7 +79,7 @@ class CrhParams:
     ``sensed`` "replan" (a newly sensed target triggers a decision, as every event of
     :data:`EVENT_TRIGGERS`) or "wait" (it is planned for at the next decision, unless none is
     due: the thesis's limited-range lengths of Table 2.1 are reproduced best so, docs/mrcp.md);
-    ``action_horizon`` "mit" (h_k (2.22): the first multiple-immediate-target event, or H_k) or
+    ``action_horizon`` "mit" (h_k (2.24): the first multiple-immediate-target event, or H_k) or
     "planning" (h_k = H_k: no multiple-immediate-target events, what they buy)."""
 
     lookahead: int = 1
@@ -102,6 +103,7 @@ class CrhParams:
             raise ValueError(f"gamma: must be in [0, 1], got {self.gamma}")
         if not 0.0 <= self.delta < 0.5:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
+        check_neighbour_count(self.b)
         if self.replan not in REPLAN_MODES:
             raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
         if self.refine not in REFINERS:
@@ -228,7 +230,7 @@ class Planner:
 
     def aggregate(self, t: float, P: np.ndarray, open_mask: np.ndarray) -> float:
         """J_A (2.29) at time t with the agents at P: each working agent's greedy tour over its
-        partition (2.24), collection times (2.28) counted from its position (the first leg
+        partition (2.25), collection times (2.28) counted from its position (the first leg
         included) at its speed V_j."""
         idx = np.flatnonzero(open_mask)
         if idx.size == 0:
@@ -274,7 +276,8 @@ class Planner:
         """One level of the tree: move every working agent toward its heading for H_k, to its
         C_{l,j} (2.22) (``tree = "hops"``), or until the first of them reaches its target
         (``tree = "visits"``); return the level's duration, the new positions, the open set
-        after the targets collected at its end, and J_I (2.15) of those."""
+        after the targets collected at its end (every open target whose circle holds an agent, each
+        counted once), and J_I (2.15) of those."""
         work, targets = self.working, np.array(control, int)
         gap = self.Y[targets] - P[work]
         d = np.hypot(gap[:, 0], gap[:, 1])
@@ -283,8 +286,10 @@ class Planner:
         move = np.minimum(self.V[work] * H, d)  # C_{l,j}: y_l itself when inside F_j
         P = P.copy()
         P[work] += gap * (move / np.where(d > 0.0, d, 1.0))[:, None]
-        rest = P[work] - self.Y[targets]
-        got = np.unique(targets[np.hypot(rest[:, 0], rest[:, 1]) <= self.s[targets] + self.tol])
+        # q_l of (2.15) over every open target: a circle other than the heading's can hold C_{l,j}
+        idx = np.flatnonzero(open_mask)
+        near = distances(P[work], self.Y[idx]).min(axis=0)
+        got = idx[near <= self.s[idx] + self.tol]
         mask = open_mask.copy()
         mask[got] = False
         return H, P, mask, self.reward(got, np.full(got.size, t + H))
@@ -330,7 +335,7 @@ class Planner:
         return best
 
     def solve(self, view: MrcpView) -> Decision | None:
-        """P_k at the view's time, and its action horizon h_k (2.22)."""
+        """P_k at the view's time, and its action horizon h_k (2.24)."""
         self.load(view)
         if self.open.size == 0 or self.working.size == 0:
             return None

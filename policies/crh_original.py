@@ -32,7 +32,8 @@ from des.kernel import Simulation
 from models.mrcp import MrcpSystem, MrcpView
 from models.mrcp_spec import discount
 from policies.crh import REPLAN_MODES, SENSED_MODES, Crh
-from policies.crh_terms import distances, planning_horizon, relative_proximity
+from policies.crh_terms import (check_neighbour_count, distances, planning_horizon,
+                                relative_proximity)
 
 THRESHOLD_FRACTION = 0.01
 """Default threshold r of the action horizon: the time the fastest agent needs to fly this
@@ -61,8 +62,7 @@ class OriginalParams:
     def __post_init__(self) -> None:
         if not 0.0 <= self.delta < 0.5:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
-        if self.b < 1:
-            raise ValueError(f"b: must be >= 1, got {self.b}")
+        check_neighbour_count(self.b)
         if self.threshold is not None and not self.threshold >= 0.0:
             raise ValueError(f"threshold: must be >= 0, got {self.threshold}")
         if self.grid < 1 or self.polish < 1:

@@ -118,8 +118,15 @@ def relative_proximity(delta: np.ndarray, Delta: float) -> np.ndarray:
     return np.where(delta <= Delta, 1.0, np.where(delta > 1.0 - Delta, 0.0, mid))
 
 
+def check_neighbour_count(b: object) -> None:
+    """Refuse a neighbour-set size b of (2.8) that is not an integer >= 2: with b = 1, delta
+    (2.10) is 1 for every agent and p (2.11) is 0 for all, so no agent would own any target."""
+    if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 2:
+        raise ValueError(f"b: must be an integer >= 2, got {b!r}")
+
+
 def partition(Y: np.ndarray, P: np.ndarray, Delta: float, b: int = 2) -> np.ndarray:
-    """The owner of each target in the partition (2.24): the agent j with the largest relative
+    """The owner of each target in the partition (2.25): the agent j with the largest relative
     proximity p(delta_lj) (2.11), delta (2.10) over the neighbour set of the b closest agents
     (2.8)-(2.9). Ties go to the lowest agent index, so every target has exactly one owner."""
     n = len(P)
@@ -139,7 +146,7 @@ def multiple_immediate_target_time(x: np.ndarray, e: np.ndarray, V: float, Y: np
                                    scale: float) -> float:
     """The first time t > 0 at which an agent leaving x with unit heading e at speed V is at equal
     distance from its nearest target and another one (the multiple-immediate-target event,
-    Definition 2.1 and (2.22)); inf if it never is. Closed form: |x + V e t - y_i|^2 -
+    Definition 2.1 and (2.24)); inf if it never is. Closed form: |x + V e t - y_i|^2 -
     |x + V e t - y_m|^2 is linear in t. The nearest target m is the one nearest just after x
     (ties at x go to the one the agent approaches fastest), so the event is never at t = 0."""
     rel = Y - x

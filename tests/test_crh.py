@@ -333,6 +333,25 @@ def test_joint_controls_sending_two_agents_to_one_target_are_skipped():
     assert sorted(planner.controls(P, np.arange(2), H)) == [(0, 1), (1, 0)]
 
 
+def test_immediate_reward_counts_every_target_whose_circle_holds_the_agent():
+    """(2.15) sums q_l over every target, not only the heading's: flying to A at (10, 0) also
+    ends inside B's circle (centre (12, 0), s = 2), so J_I holds both, as the simulator collects
+    both at t = 10, and the rest of the tour starts from the agent, not from B."""
+    targets = (RewardTargetSpec((10.0, 0.0), 5.0, 100.0),
+               RewardTargetSpec((12.0, 0.0), 5.0, 100.0, radius=2.0),
+               RewardTargetSpec((0.0, 9.0), 1.0, 100.0))
+    m = MrcpMissionSpec(space=((0.0, 20.0), (-10.0, 10.0)), base=(0.0, 0.0), targets=targets,
+                        agents=(RewardAgentSpec((0.0, 0.0)),))
+    planner = Planner(CrhParams())
+    planner.load(MrcpView(MrcpSystem(m, 0)))
+    P, mask = np.zeros((1, 2)), np.ones(3, bool)
+    H, Q, rest, J_I = planner.step(0.0, P, mask, (0,), 10.0)
+    assert J_I == pytest.approx(2 * 5.0 * (1 - 10.0 / 100.0))
+    assert list(rest) == [False, False, True]
+    collected = run_mrcp(m, Crh()).events.query("kind == 'collected'")
+    assert collected["time"].iloc[:2].tolist() == pytest.approx([10.0, 10.0])
+
+
 def test_time_driven_variant_replans_on_its_period_only():
     rng = np.random.default_rng(4)
     x, Y = rng.uniform(0, 100, 2), rng.uniform(0, 100, (5, 2))

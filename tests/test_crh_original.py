@@ -187,6 +187,11 @@ def test_bad_parameters_name_the_field():
         CrhOriginal(delta=0.5)
     with pytest.raises(ValueError, match="^period: "):
         CrhOriginal(replan="time")
+    for b in (1, 2.5, True):  # b = 1 would make every p (2.11) zero: no agent owns a target
+        with pytest.raises(ValueError, match="^b: must be an integer >= 2"):
+            CrhOriginal(b=b)
+        with pytest.raises(ValueError, match="^b: must be an integer >= 2"):
+            Crh(b=b)
 
 
 # -- experiments and CLI ---------------------------------------------------------------------------
