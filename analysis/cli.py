@@ -34,6 +34,8 @@ from models.spec import MAX_HARMONICS, MAX_SEQUENCE_ELLIPSES
 
 METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 """The objective terms recorded per replication by ``edmas run``."""
+MRCP_METRICS = ("total_reward", "mission_time", "collected", "targets", "replans")
+"""What ``edmas run`` records per replication of an MRCP mission (summary.json's names)."""
 
 ENGINES = ("event", "time")
 IPA_FORMS = ("exact", "thesis")
@@ -144,38 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     ipa.add_argument("--sweep", choices=SWEEPS,
                      help="carry the derivatives backwards (adjoint, the default: the same gradient, "
                      "cheaper) or forwards (X', Z', Y' along the path)")
-    crh = sim.add_argument_group("MRCP controller (missions of kind mrcp only)")
-    crh.add_argument("--policy", metavar="NAME",
-                     help="controller by name: crh (default), the new CRH of thesis Section "
-                     "2.4, or crh-original, the original CRH of Section 2.3")
-    crh.add_argument("--lookahead", type=_positive_int, metavar="K",
-                     help="look-ahead steps K of Algorithm 2 (default 1)")
-    crh.add_argument("--gamma", type=_unit_float, metavar="G",
-                     help="sparsity weight gamma of (2.17), in [0, 1] (default 0)")
-    crh.add_argument("--delta", type=_half_float, metavar="D",
-                     help="cooperation level Delta of (2.11), in [0, 0.5) (default 0)")
-    crh.add_argument("--replan", choices=("event", "time"),
-                     help="re-solve at events (default) or every --period time units")
-    crh.add_argument("--period", type=_positive_float, metavar="P",
-                     help="re-solve period of --replan time (required there)")
-    crh.add_argument("--refine", choices=REFINERS,
-                     help="reward-to-go tours: greedy (none, default), improved by 2-opt "
-                     "(thesis 5.1.1), or by 2-opt and Or-opt alternated (2opt-oropt)")
-    crh.add_argument("--active", choices=ACTIVE_SETS,
-                     help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
-                     "exactly by their definition (2.19)")
-    crh.add_argument("--tree", choices=TREES,
-                     help="look-ahead levels: hops of H_k (default, Algorithm 2) or visits, each "
-                     "running to the next collection")
-    crh.add_argument("--headings", choices=HEADING_SETS,
-                     help="heading set V_k: the active targets (default, (2.33)) or all open "
-                     "targets")
-    crh.add_argument("--sensed", choices=SENSED_MODES,
-                     help="a newly sensed target triggers a decision (replan, default) or waits "
-                     "for the next one due (wait)")
-    crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
-                     help="h_k: to the first multiple-immediate-target event (mit, default, "
-                     "(2.24)) or H_k itself (planning)")
+    _crh_args(sim)
     sim.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", allow_abbrev=False, help="seeded replications of a mission",
@@ -191,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "(e.g. tcp://10.0.0.5:8786; needs edmas[dask]) instead of local processes")
     run.add_argument("--seed", type=_nonnegative_int, metavar="BASE",
                      help="seed of replication 0 (default: the mission's seed, else 0)")
+    _crh_args(run)
     run.set_defaults(handler=_run)
 
     opt = commands.add_parser("optimize", allow_abbrev=False,
@@ -256,6 +228,42 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
                         help="time step of --engine time (required there)")
 
 
+def _crh_args(parser: argparse.ArgumentParser) -> None:
+    """The MRCP controller's options (:data:`CRH_OPTIONS`), shared by simulate and run."""
+    crh = parser.add_argument_group("MRCP controller (missions of kind mrcp only)")
+    crh.add_argument("--policy", metavar="NAME",
+                     help="controller by name: crh (default), the new CRH of thesis Section "
+                     "2.4, or crh-original, the original CRH of Section 2.3")
+    crh.add_argument("--lookahead", type=_positive_int, metavar="K",
+                     help="look-ahead steps K of Algorithm 2 (default 1)")
+    crh.add_argument("--gamma", type=_unit_float, metavar="G",
+                     help="sparsity weight gamma of (2.17), in [0, 1] (default 0)")
+    crh.add_argument("--delta", type=_half_float, metavar="D",
+                     help="cooperation level Delta of (2.11), in [0, 0.5) (default 0)")
+    crh.add_argument("--replan", choices=("event", "time"),
+                     help="re-solve at events (default) or every --period time units")
+    crh.add_argument("--period", type=_positive_float, metavar="P",
+                     help="re-solve period of --replan time (required there)")
+    crh.add_argument("--refine", choices=REFINERS,
+                     help="reward-to-go tours: greedy (none, default), improved by 2-opt "
+                     "(thesis 5.1.1), or by 2-opt and Or-opt alternated (2opt-oropt)")
+    crh.add_argument("--active", choices=ACTIVE_SETS,
+                     help="active target sets: by Lemma 2.1 (lemma, default, as the thesis) or "
+                     "exactly by their definition (2.19)")
+    crh.add_argument("--tree", choices=TREES,
+                     help="look-ahead levels: hops of H_k (default, Algorithm 2) or visits, each "
+                     "running to the next collection")
+    crh.add_argument("--headings", choices=HEADING_SETS,
+                     help="heading set V_k: the active targets (default, (2.33)) or all open "
+                     "targets")
+    crh.add_argument("--sensed", choices=SENSED_MODES,
+                     help="a newly sensed target triggers a decision (replan, default) or waits "
+                     "for the next one due (wait)")
+    crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
+                     help="h_k: to the first multiple-immediate-target event (mit, default, "
+                     "(2.24)) or H_k itself (planning)")
+
+
 # --- commands -----------------------------------------------------------------------------------
 
 
@@ -267,9 +275,7 @@ def _simulate(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
     if mission.kind == "mrcp":
         return _simulate_mrcp(args, mission)
-    for option in CRH_OPTIONS:
-        if getattr(args, option) is not None:
-            raise UsageError(f"--{_flag(option)}: only applies to missions of kind mrcp")
+    _no_crh_options(args)
     engine, dt = _engine(args, mission)
     for option in ("ipa", "sweep"):
         if getattr(args, option) is not None and not args.gradient:
@@ -307,11 +313,10 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
-    """``simulate`` for an MRCP mission: the controller named by ``--policy`` with its options;
-    writes events.csv, summary.json and trajectories.png."""
-    if args.gradient or args.ipa is not None or args.sweep is not None:
-        raise UsageError("--gradient: applies to harvesting and collection missions, not mrcp")
+def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[str, Any], Any]:
+    """The controller of an MRCP mission's ``simulate`` or ``run``: its name, the options given
+    and one instance (built here, so that a bad option is a :class:`UsageError` before any
+    run)."""
     if args.engine != "event" or args.dt is not None:
         raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
                          "controller is --replan time --period P)")
@@ -339,6 +344,22 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     except TypeError as exc:  # a plug-in's factory that does not take an option
         given = ", ".join(f"--{_flag(key)}" for key in params) or "none"
         raise UsageError(f"--policy {name}: {exc} (options given: {given})") from None
+    return name, params, policy
+
+
+def _no_crh_options(args: argparse.Namespace) -> None:
+    """Refuse the MRCP controller's options for a mission of another kind."""
+    for option in CRH_OPTIONS:
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{_flag(option)}: only applies to missions of kind mrcp")
+
+
+def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
+    """``simulate`` for an MRCP mission: the controller named by ``--policy`` with its options;
+    writes events.csv, summary.json and trajectories.png."""
+    if args.gradient or args.ipa is not None or args.sweep is not None:
+        raise UsageError("--gradient: applies to harvesting and collection missions, not mrcp")
+    name, params, policy = _mrcp_controller(args, mission)
     seed = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.plots_mrcp import plot_mrcp_trajectories
@@ -364,37 +385,48 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError("--jobs: does not apply with --scheduler (the cluster's workers run the "
                          "replications)")
     mission = _load_mission(args.mission)
-    engine, dt = _engine(args, mission)
+    config: dict[str, Any] = {
+        "mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest()}
+    if mission.kind == "mrcp":
+        name, params, _ = _mrcp_controller(args, mission)
+        metrics = MRCP_METRICS
+        config.update(kind="mrcp", policy=name, params=params)
+        fn = functools.partial(mrcp_replication_metrics, mission=mission, policy=name,
+                               params=params)
+    else:
+        _no_crh_options(args)
+        engine, dt = _engine(args, mission)
+        metrics = METRICS
+        config.update(engine=engine, dt=dt)
+        fn = functools.partial(replication_metrics, mission=mission, engine=engine, dt=dt)
     base = _seed(args.seed, mission)
     _check_out(args.out)
     from analysis.runner import RunnerError, load_finished, run_replications
 
     seeds = [base + k for k in range(args.replications)]
     out_csv = args.out / "runs.csv"
-    config = {"mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest(),
-              "engine": engine, "dt": dt}
     try:
-        load_finished(out_csv, seeds, METRICS, config)
+        load_finished(out_csv, seeds, metrics, config)
     except RunnerError as exc:
         raise UsageError(str(exc)) from None
-    fn = functools.partial(replication_metrics, mission=mission, engine=engine, dt=dt)
     with _executor(args.scheduler) as executor:
         try:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise _out_error(args.out, exc) from None
         try:
-            rows = run_replications(fn, seeds, out_csv, METRICS, jobs=args.jobs or os.cpu_count() or 1,
-                                    executor=executor, config=config, progress=None)
+            rows = run_replications(fn, seeds, out_csv, metrics,
+                                    jobs=args.jobs or os.cpu_count() or 1, executor=executor,
+                                    config=config, progress=None)
         except OSError as exc:  # writing runs.csv; the rows so far are kept for a resume
             if not _about_output(exc, args.out):
                 raise
             raise _out_error(args.out, exc) from None
     failed = int((rows["error"] != "").sum())
-    ok = rows.loc[rows["error"] == "", "J"]
+    ok = rows.loc[rows["error"] == "", metrics[0]]
     sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
     print(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
-          f"J mean {ok.mean():.6g} (standard error {sem:.3g})")
+          f"{metrics[0]} mean {ok.mean():.6g} (standard error {sem:.3g})")
     if failed:
         print(f"edmas: {failed} of {len(rows)} replications failed; see the error column of "
               f"{out_csv}", file=sys.stderr)
@@ -428,6 +460,18 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
 
     summary = simulate(mission, engine=engine, dt=dt, seed=seed, plot_samples=0).summary
     return {m: float(summary[m]) for m in METRICS}
+
+
+def mrcp_replication_metrics(seed: int, *, mission: Any, policy: str,
+                             params: dict[str, Any]) -> dict[str, float]:
+    """One replication of ``edmas run`` on an MRCP mission: a fresh controller (policies keep
+    state) named ``policy`` with ``params``, run with ``seed``; returns the
+    :data:`MRCP_METRICS`."""
+    from models.mrcp import run_mrcp
+    from policies import make_policy
+
+    summary = run_mrcp(mission, make_policy(policy, **params), seed=seed).summary
+    return {m: float(summary[m]) for m in MRCP_METRICS}
 
 
 def _optimize(args: argparse.Namespace) -> int:

@@ -1,13 +1,17 @@
-"""``edmas simulate`` on MRCP missions (the CRH options) and ``edmas list``."""
+"""``edmas simulate`` and ``edmas run`` on MRCP missions (the CRH options) and ``edmas list``."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from analysis.cli import main
+from models.mission import load_mission
+from models.mrcp import run_mrcp
+from policies.crh import Crh
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mrcp-random.toml"
 
@@ -107,18 +111,44 @@ def test_a_period_under_the_shortest_alarm_is_refused(tmp_path, capsys):
     (["--sensed", "later"], "--sensed: invalid choice: 'later'"),
     (["--engine", "time", "--dt", "1"], "--engine: mrcp missions run on the event engine"),
 ])
-def test_bad_crh_options_exit_2_and_write_nothing(tmp_path, capsys, args, message):
+@pytest.mark.parametrize("command", [["simulate"], ["run", "--replications", "2"]])
+def test_bad_crh_options_exit_2_and_write_nothing(tmp_path, capsys, command, args, message):
     out = tmp_path / "never"
-    assert main(["simulate", str(EXAMPLE), "--out", str(out), *args]) == 2
+    assert main([*command, str(EXAMPLE), "--out", str(out), *args]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_crh_options_are_refused_for_harvesting(tmp_path, capsys):
+@pytest.mark.parametrize("command", [["simulate"], ["run", "--replications", "2"]])
+def test_crh_options_are_refused_for_harvesting(tmp_path, capsys, command):
     case = EXAMPLE.parent / "case-i.toml"
-    assert main(["simulate", str(case), "--out", str(tmp_path / "x"), "--lookahead", "2"]) == 2
+    assert main([*command, str(case), "--out", str(tmp_path / "x"), "--lookahead", "2"]) == 2
     assert "--lookahead: only applies to missions of kind mrcp" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_replicates_an_mrcp_mission_with_its_controller(tmp_path, capsys):
+    """Each row is the run of a fresh controller with seed BASE + k (the random arrivals
+    differ), the controller is recorded with the rows, and a resume with other options is
+    refused."""
+    out = tmp_path / "runs"
+    args = ["run", str(EXAMPLE), "--out", str(out), "--replications", "3", "--jobs", "1",
+            "--seed", "10", "--lookahead", "2"]
+    assert main(args) == 0
+    rows = pd.read_csv(out / "runs.csv")
+    mission = load_mission(EXAMPLE)
+    for seed, row in zip((10, 11, 12), rows.itertuples()):
+        summary = run_mrcp(mission, Crh(lookahead=2), seed=seed).summary
+        assert row.seed == seed and row.total_reward == summary["total_reward"]
+        assert (row.collected, row.targets, row.replans) == (
+            summary["collected"], summary["targets"], summary["replans"])
+    assert rows["targets"].nunique() > 1  # the arrivals come from the seed
+    config = json.loads((out / "runs.json").read_text())
+    assert (config["policy"], config["params"]) == ("crh", {"lookahead": 2})
+    assert "total_reward mean" in capsys.readouterr().out
+    assert main(args[:-1] + ["3"]) == 2
+    assert "another configuration" in capsys.readouterr().err
 
 
 def test_table_2_1_is_registered(capsys):
