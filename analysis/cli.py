@@ -505,8 +505,9 @@ def _optimize(args: argparse.Namespace) -> int:
     from models.simulate import simulate
 
     def progress(row: dict) -> None:
-        print(f"edmas: iteration {row['iteration']}: J={row['J']:.6g} |grad|={row['grad_norm']:.3g} "
-              f"step={row['step']:.3g}", file=sys.stderr)
+        trial = f"ellipses {','.join(map(str, row['ellipses']))}, " if "ellipses" in row else ""
+        print(f"edmas: {trial}iteration {row['iteration']}/{args.iterations - 1}: J={row['J']:.6g} "
+              f"|grad|={row['grad_norm']:.3g} step={row['step']:.3g}", file=sys.stderr)
 
     started = time.perf_counter()
     with _staged(args.out) as tmp:
@@ -541,9 +542,11 @@ def _optimize(args: argparse.Namespace) -> int:
         plot_convergence(found.history, tmp / "convergence.png",
                          f"{mission.name or 'mission'}: {args.family} trajectories")
     s = result.summary
+    trials = (f"; ellipses {','.join(map(str, count))}, the best of {len(tried)} counts tried"
+              if search else "")
     print(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
-          f"{len(found.history)} iterations ({found.stopped}), best at {found.best_iteration}, "
-          f"{wall:.1f} s")
+          f"{len(found.history)} iterations (stopped: {found.stopped}), best at "
+          f"{found.best_iteration}{trials}, {wall:.1f} s")
     return 0
 
 

@@ -218,13 +218,17 @@ def search_ellipses(mission: MissionSpec, *, first: int = 1, max_ellipses: int =
     (:func:`starting_mission`, aimed by ``aim``), then, agent by agent, with one more ellipse
     for that agent (the others at their best counts so far), keeping a count when it lowers the
     best J. It stops when E_j + 1 is no better than E_j for every agent (or E_j is
-    ``max_ellipses``). Each count vector is optimized once. Returns every (counts, result) tried,
-    in order, and the index of the best."""
+    ``max_ellipses``). Each count vector is optimized once; a ``progress`` callback of
+    ``options`` gets each history row with the trial's counts under ``"ellipses"``. Returns
+    every (counts, result) tried, in order, and the index of the best."""
     if not 1 <= first <= max_ellipses:
         raise ValueError(f"ellipses: need 1 <= first <= max_ellipses, got {first}, {max_ellipses}")
+    progress = options.pop("progress", None)
 
     def trial(counts: tuple[int, ...]) -> tuple[tuple[int, ...], OptimizeResult]:
-        return counts, optimize(starting_mission(mission, "ellipses", ellipses=counts, aim=aim), **options)
+        labelled = None if progress is None else lambda row: progress({**row, "ellipses": counts})
+        start = starting_mission(mission, "ellipses", ellipses=counts, aim=aim)
+        return counts, optimize(start, progress=labelled, **options)
 
     tried = [trial((first,) * mission.N)]
     best, improved = 0, True

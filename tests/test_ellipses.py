@@ -318,6 +318,25 @@ def test_search_ellipses_optimizes_each_count_vector_once(monkeypatch):
     assert [counts for counts, _ in tried] == calls and tried[best][0] == (2, 1)
 
 
+def test_search_progress_rows_name_the_trial(monkeypatch):
+    """Each trial's history rows reach ``progress`` with its count vector, so a listener can
+    tell the trials apart (each restarts at iteration 0)."""
+    import policies.optimize as module
+
+    def fake_optimize(start, progress=None, **options):
+        counts = tuple(len(a.motion.ellipses) for a in start.agents)
+        for l in range(2):
+            progress({"iteration": l, "J": 1.0 / sum(counts)})
+        return SimpleNamespace(J_best=1.0 / sum(counts))
+
+    monkeypatch.setattr(module, "optimize", fake_optimize)
+    rows = []
+    tried, _ = search_ellipses(mission_from_dict(SMALL), max_ellipses=3, progress=rows.append)
+    assert [(r["ellipses"], r["iteration"]) for r in rows] == [
+        (counts, l) for counts, _ in tried for l in range(2)]
+    assert [counts for counts, _ in tried] == [(1,), (2,), (3,)]
+
+
 def _optimize_small(tmp_path, ellipses: str, iterations: str):
     """`edmas optimize` of SMALL with --family ellipses: the mission file, summary.json and
     the optimized mission it writes."""
