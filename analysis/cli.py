@@ -71,9 +71,23 @@ TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if h
 
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors raise :class:`UsageError` instead of printing usage."""
+    """An ArgumentParser whose errors raise :class:`UsageError` instead of printing usage. A
+    misspelt flag is named even when a required one is missing too (``--ou DIR`` for ``--out``:
+    argparse would only say that ``--out`` is required)."""
+
+    _given: Sequence[str] = ()
+
+    def parse_known_args(self, args: Sequence[str] | None = None,
+                         namespace: argparse.Namespace | None = None) -> Any:
+        self._given = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(args, namespace)
 
     def error(self, message: str) -> NoReturn:
+        if message.startswith("the following arguments are required"):
+            flags = [a.partition("=")[0] for a in self._given if a.startswith("--") and a != "--"]
+            for flag in flags:
+                if flag not in self._option_string_actions:
+                    raise UsageError(f"{flag}: unrecognized argument")
         raise UsageError(_rephrase(message))
 
 

@@ -109,7 +109,10 @@ def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, c
     (["simulate", "{m}", "--out", "{o}", "--seed", "-1"], "--seed"),
     (["simulate", "{m}", "--out", "{o}", "--engine", "warp"], "--engine"),
     (["simulate", "{m}", "--out", "{o}", "--frobnicate"], "--frobnicate"),
-    (["simulate", "{m}"], "--out"),
+    (["simulate", "{m}"], "--out: required"),
+    (["simulate", "{m}", "--ou", "{o}"], "--ou: unrecognized argument"),  # not "--out: required"
+    (["run", "{m}", "--out", "{o}", "--replication", "2"], "--replication: unrecognized"),
+    (["--bogus"], "--bogus: unrecognized argument"),
     (["simulate", "{d}/missing.toml", "--out", "{o}"], "missing.toml"),
     (["simulate", "", "--out", "{o}"], "MISSION.toml: must not be empty"),  # was "." (the cwd)
     (["simulate", "{d}", "--out", "{o}"], "not a file"),
