@@ -175,8 +175,8 @@ mission time {ten['original_time']:.0f} vs {ten['crh3_time']:.0f}: {gain10['time
 
 ## Over {len(runs)} missions (`table-2.2-200.csv`)
 
-Missions 1..{len(runs)} of the same generator (the first 10 are the table above); every row
-is in `table-2.2-runs.csv`. Means with 95% Student-t confidence intervals, and of the paired
+Missions 1..{len(runs)} of the same generator (the first {len(table)} are the table above);
+every row is in `table-2.2-runs.csv`. Means with 95% Student-t confidence intervals, and of the paired
 difference (three-step minus original, mission by mission):
 
 {markdown_table(stats)}
