@@ -343,16 +343,13 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
     from policies import make_policy, policy_names
 
     name = args.policy or "crh"
-    try:
-        known = policy_names()
-    except ValueError as exc:  # a plug-in that cannot be loaded
-        raise UsageError(f"--policy: {exc}") from None
+    known = policy_names()  # imports nothing: a broken plug-in fails only when named
     if name not in known:
         raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(known)}")
     params = {key: getattr(args, key) for key in CRH_OPTIONS[1:] if getattr(args, key) is not None}
     try:
         policy = make_policy(name, **params)
-    except ValueError as exc:  # e.g. "lookahead: does not apply to the original CRH"
+    except ValueError as exc:  # "lookahead: does not apply to the original CRH", a broken plug-in
         field, _, problem = str(exc).partition(":")
         raise UsageError(f"--{_flag(field)}:{problem}") from None
     except TypeError as exc:  # a plug-in's factory that does not take an option

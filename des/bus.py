@@ -27,14 +27,29 @@ class Listener(Protocol):
 class EventBus:
     """Dispatches events: bookkeeping first, then listeners in subscription order."""
 
+    kinds: tuple[str, ...] | None = None
+    """The kinds the model publishes, when it tells (``run_mrcp`` and ``simulate`` set them
+    before anything subscribes): a subscription to any other kind is refused."""
+
     def __init__(self, bookkeeping: Callable[[Event], None], view: object) -> None:
         self._bookkeeping = bookkeeping
         self._view = view
         self._listeners: list[tuple[Listener, frozenset[str] | None]] = []
 
     def subscribe(self, listener: Listener, kinds: Iterable[str] | None = None) -> None:
-        """Add a listener for the given event kinds (all kinds when ``kinds`` is None)."""
-        self._listeners.append((listener, None if kinds is None else frozenset(kinds)))
+        """Add a listener for the given event kinds (all kinds when ``kinds`` is None). A kind
+        the model does not publish would never call the listener (a typo), so it is an error."""
+        if not callable(getattr(listener, "on_event", None)):
+            raise TypeError(f"listener: {type(listener).__name__} has no on_event(event, view)")
+        if isinstance(kinds, str):
+            raise TypeError(f"kinds: must be a collection of event kinds, not the str {kinds!r}")
+        wanted = None if kinds is None else frozenset(kinds)
+        if wanted is not None and self.kinds is not None:
+            unknown = sorted(wanted.difference(self.kinds))
+            if unknown:
+                raise ValueError(f"kinds: unknown event kind {unknown[0]!r}; known: "
+                                 f"{', '.join(self.kinds)}")
+        self._listeners.append((listener, wanted))
 
     def publish(self, event: Event) -> None:
         self._bookkeeping(event)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numbers
+
 import pandas as pd
 
 from des.events import Event
@@ -20,10 +22,19 @@ class Trace:
         self.events.append(event)
 
     def record(self, **values: float) -> None:
-        """Attach values to the event being dispatched (call from a listener's ``on_event``);
-        each name becomes a column of :meth:`to_frame`, empty where it was not recorded."""
+        """Attach numbers to the event being dispatched (call from a listener's ``on_event``);
+        each name becomes a float column of :meth:`to_frame`, empty where it was not recorded.
+        A value belongs to an event's row, so there is nothing to attach it to before the first
+        event (e.g. in a policy's ``attach``, at t = 0)."""
         if not self.events:
-            raise RuntimeError("Trace.record: no event is being dispatched")
+            raise RuntimeError("record: no event is being dispatched (before the first event, "
+                               "e.g. in attach()); record from a listener's on_event")
+        for name, value in values.items():
+            if name in EVENT_COLUMNS:
+                raise ValueError(f"record: column {name!r} is an event column; choose another name")
+            if not isinstance(value, numbers.Real):
+                raise TypeError(f"record: column {name!r} must be a number, "
+                                f"got {type(value).__name__}")
         row = len(self.events) - 1
         for name, value in values.items():
             self.records.setdefault(name, {})[row] = float(value)

@@ -290,6 +290,8 @@ class MrcpSystem:
 
     def set_heading(self, j: int, u: float) -> None:
         """Command: agent j flies at heading u (radians) at its speed V_j (Section 2.1)."""
+        if not math.isfinite(u):
+            raise ValueError(f"heading: must be finite, got {u}")
         self._set_velocity(j, self.V[j] * np.array([math.cos(u), math.sin(u)]), _MOVING)
 
     def go_home(self, j: int) -> None:
@@ -448,6 +450,18 @@ class MrcpPolicy(Protocol):
     def attach(self, system: MrcpSystem, sim: Simulation) -> None: ...
 
 
+def _attach(policy: MrcpPolicy, system: MrcpSystem, sim: Simulation) -> None:
+    """Attach ``policy`` after checking it has the protocol's ``attach`` and, once attached,
+    ``replans``: a policy missing one would otherwise fail only after the whole run."""
+    name = type(policy).__name__
+    if not callable(getattr(policy, "attach", None)):
+        raise TypeError(f"policy: {name} has no attach(system, sim) method (docs/policies.md)")
+    policy.attach(system, sim)
+    if not hasattr(policy, "replans"):
+        raise TypeError(f"policy: {name} has no replans attribute (the number of decisions "
+                        "it makes, reported in summary.json; docs/policies.md)")
+
+
 @dataclass
 class MrcpResult:
     """One MRCP run: events, a JSON-ready summary, each agent's path breakpoints (t, x, y)."""
@@ -468,6 +482,7 @@ def run_mrcp(mission: MrcpMissionSpec, policy: MrcpPolicy | None = None,
     system = MrcpSystem(mission, seed)
     view = MrcpView(system)
     sim = Simulation(math.inf, system.apply, view, rank)
+    sim.bus.kinds = KINDS
     system.replan = sim.replan
     for j in range(mission.N):
         sim.add(("agent", j), _Component(lambda j=j: system.predict_agent(j)))
@@ -475,7 +490,7 @@ def run_mrcp(mission: MrcpMissionSpec, policy: MrcpPolicy | None = None,
     sim.add("alarm", _Component(system.predict_alarm))
     sim.add("mission", _Component(system.predict_mission))
     if policy is not None:
-        policy.attach(system, sim)
+        _attach(policy, system, sim)
     sim.run()
     system.finish()
     counts = {kind: 0 for kind in KINDS}

@@ -68,6 +68,16 @@ def _sampler(sim: Simulation, system: HarvestingSystem, every: float, rows: list
         yield sim.env.timeout(every)
 
 
+def _join(listener: Listener, system: HarvestingSystem, sim: Simulation) -> None:
+    """Put ``listener`` on the bus: through its ``attach(system, sim)`` if it has one (the
+    protocol of an MRCP policy, so that it reaches ``sim.bus`` and ``sim.trace``), else for
+    every event."""
+    if callable(getattr(listener, "attach", None)):
+        listener.attach(system, sim)
+    else:
+        sim.bus.subscribe(listener)
+
+
 def simulate(
     mission: MissionSpec,
     *,
@@ -80,16 +90,26 @@ def simulate(
 ) -> RunResult:
     """Simulate ``mission`` over [0, T] and score it.
 
-    ``seed`` defaults to the mission's own seed, else 0. ``listeners`` are subscribed to the
-    event bus (event engine only) in the given order, after the trace; ``attach`` are factories
-    of listeners that need the system itself (an estimator), subscribed after them and returned
-    in ``RunResult.attached``. ``plot_samples`` is the
-    number of state samples kept for plots (0: none, e.g. when timing the engine).
+    ``seed`` defaults to the mission's own seed, else 0. ``listeners`` join the event bus
+    (event engine only) in the given order, after the trace; ``attach`` are factories of
+    listeners that need the system itself (an estimator), called with the
+    :class:`HarvestingSystem`, joined after them and returned in ``RunResult.attached``. A
+    listener with an ``attach(system, sim)`` method is attached (it subscribes itself, to the
+    kinds it wants, and may keep ``sim`` to record trace columns); any other hears every event.
+    ``plot_samples`` is the number of state samples kept for plots (0: none, e.g. when timing
+    the engine).
     """
     if engine not in ("event", "time"):
         raise ValueError(f"engine: must be 'event' or 'time', got {engine!r}")
-    if engine == "time" and not (dt is not None and dt > 0.0):
-        raise ValueError(f"dt: the time-driven engine needs dt > 0, got {dt}")
+    listeners, attach = list(listeners), list(attach)
+    if engine == "time":
+        if not (dt is not None and dt > 0.0):
+            raise ValueError(f"dt: the time-driven engine needs dt > 0, got {dt}")
+        if listeners:
+            raise ValueError('listeners: the time-driven engine publishes no events; '
+                             'use engine="event"')
+        if attach:
+            raise ValueError("attach: estimators run on the event engine only")
     seed = (mission.seed if mission.seed is not None else 0) if seed is None else int(seed)
     started = wallclock.perf_counter()
     system = HarvestingSystem(mission, seed)
@@ -97,11 +117,12 @@ def simulate(
     every = mission.horizon / max(plot_samples, 1)
     if engine == "event":
         sim = Simulation(mission.horizon, system.apply, system.view, rank)
+        sim.bus.kinds = KINDS
         for listener in listeners:
-            sim.bus.subscribe(listener)
+            _join(listener, system, sim)
         attached = [factory(system) for factory in attach]
         for listener in attached:
-            sim.bus.subscribe(listener)
+            _join(listener, system, sim)
         for j in range(mission.N):
             sim.add(("agent", j), _AgentProcess(system, j))
         for i in range(mission.M):
@@ -112,8 +133,6 @@ def simulate(
         system.finish()
         trace = sim.trace
     else:
-        if attach:
-            raise ValueError("attach: estimators run on the event engine only")
         attached = []
         stride = max(1, int(round(every / dt)))
         counter = iter(range(10**12))

@@ -9,6 +9,7 @@ polynomials built from known roots, dense sampling + brentq, exact antiderivativ
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +24,10 @@ from des.kernel import Simulation
 from des.rng import RandomStreams
 from des.roots import disk_interval, first_root, trig_coefficients, trig_roots
 from des.timestep import run_fixed_step, steps
+from des.trace import Trace
 from models.harvesting import KINDS, rank as harvesting_rank
+from models.mission import load_mission
+from models.simulate import simulate
 
 
 # ---------------------------------------------------------------------------- disk_interval
@@ -685,3 +689,89 @@ class TestFixedStep:
     def test_too_many_steps_is_an_error_not_a_hang(self):
         with pytest.raises(ValueError, match="more than 1e\\+07"):
             run_fixed_step(None, 50.0, 1e-12)
+
+
+# ---------------------------------------------------------------------------- plug-in protocol
+class _Heard:
+    """A listener that keeps what it hears."""
+
+    def __init__(self) -> None:
+        self.heard: list[str] = []
+
+    def on_event(self, event, view) -> None:
+        self.heard.append(event.kind)
+
+
+class TestTraceRecord:
+    def test_a_value_goes_on_the_row_of_the_event_being_dispatched(self):
+        trace = Trace()
+        trace.on_event(Event(1.0, "a"), None)
+        trace.on_event(Event(2.0, "b"), None)
+        trace.record(H_k=np.float64(0.5), count=3)
+        frame = trace.to_frame()
+        assert frame["H_k"].isna().tolist() == [True, False] and frame["count"][1] == 3.0
+
+    def test_before_the_first_event_says_where_to_record(self):
+        with pytest.raises(RuntimeError, match=r"^record: no event is being dispatched .*"
+                                               r"record from a listener's on_event$"):
+            Trace().record(H_k=1.0)
+
+    def test_a_value_that_is_not_a_number_names_its_column_and_records_nothing(self):
+        trace = Trace()
+        trace.on_event(Event(1.0, "a"), None)
+        with pytest.raises(TypeError,
+                           match="^record: column 'assigned' must be a number, got str$"):
+            trace.record(H_k=1.0, assigned=str([3, 2]))
+        with pytest.raises(ValueError, match="^record: column 'time' is an event column"):
+            trace.record(time=1.0)
+        assert trace.records == {}
+
+
+class TestBusSubscriptions:
+    def test_kinds_are_checked_against_the_models_kinds(self):
+        sim = Simulation(1.0, lambda e: set(), None, lambda e: 0)
+        sim.bus.subscribe(_Heard(), kinds={"anything"})  # the model did not say its kinds
+        sim.bus.kinds = KINDS
+        with pytest.raises(ValueError, match="^kinds: unknown event kind 'xi_0'; known: delta"):
+            sim.bus.subscribe(_Heard(), kinds=["xi0", "xi_0"])
+        with pytest.raises(TypeError, match="^kinds: must be a collection of event kinds, not "
+                                            "the str 'xi0'$"):
+            sim.bus.subscribe(_Heard(), kinds="xi0")
+        with pytest.raises(TypeError, match=r"^listener: object has no on_event\(event, view\)$"):
+            sim.bus.subscribe(object())
+
+
+class TestSimulateListeners:
+    MISSION = Path(__file__).resolve().parents[1] / "examples" / "case-i.toml"
+
+    def test_the_time_engine_refuses_listeners(self):
+        with pytest.raises(ValueError, match='^listeners: the time-driven engine publishes no '
+                                             'events; use engine="event"$'):
+            simulate(load_mission(self.MISSION), engine="time", dt=0.05, listeners=[_Heard()])
+
+    def test_a_listener_with_attach_reaches_the_bus_and_the_trace(self):
+        class QueuesAtEmpty:
+            def attach(self, system, sim) -> None:
+                self.sim = sim
+                sim.bus.subscribe(self, kinds={"xi0"})
+
+            def on_event(self, event, view) -> None:
+                self.sim.trace.record(X_sum=view.X.sum())
+
+        plain = _Heard()
+        events = simulate(load_mission(self.MISSION), listeners=[plain, QueuesAtEmpty()],
+                          plot_samples=0).events
+        assert plain.heard == events.kind.tolist()
+        assert set(events.dropna(subset=["X_sum"]).kind) == {"xi0"}
+        assert (events.kind == "xi0").sum() == events.X_sum.notna().sum() > 0
+
+    def test_a_harvesting_subscription_to_an_unknown_kind_is_refused(self):
+        class Typo:
+            def attach(self, system, sim) -> None:
+                sim.bus.subscribe(self, kinds={"xi_0"})
+
+            def on_event(self, event, view) -> None: ...
+
+        with pytest.raises(ValueError, match="^kinds: unknown event kind 'xi_0'; known: "
+                                             + ", ".join(KINDS).replace("+", r"\+") + "$"):
+            simulate(load_mission(self.MISSION), attach=[lambda system: Typo()], plot_samples=0)

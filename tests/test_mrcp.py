@@ -224,3 +224,52 @@ def test_with_sensed_wait_a_target_sensed_on_the_way_home_is_still_collected():
             run = run_mrcp(mission, make_policy(name, sensed=mode))
             assert run.summary["tours"] == [[0, 1]] and run.summary["complete"], (name, mode)
             assert "sensed" in set(run.events["kind"]), (name, mode)
+
+
+
+class Scripted:
+    """A policy that subscribes to ``kinds`` (if given) and flies agent 0 at ``heading``; it
+    keeps the kinds of the events it hears."""
+
+    def __init__(self, kinds: set[str] | None = None, heading: float = 0.0) -> None:
+        self.kinds, self.heading, self.heard, self.replans = kinds, heading, [], 0
+
+    def attach(self, system, sim) -> None:
+        if self.kinds is not None:
+            sim.bus.subscribe(self, kinds=self.kinds)
+        system.set_heading(0, self.heading)
+
+    def on_event(self, event, view) -> None:
+        self.heard.append(event.kind)
+
+
+def test_a_subscription_to_a_kind_the_model_does_not_publish_is_refused():
+    spec = mission_from_dict(BASIC)
+    with pytest.raises(ValueError, match="^kinds: unknown event kind 'colected'; known: "
+                                         + ", ".join(KINDS) + "$"):
+        run_mrcp(spec, Scripted(kinds={"collected", "colected"}))
+    policy = Scripted(kinds={"collected"}, heading=-0.75 * math.pi)  # to the target at (10, 10)
+    run_mrcp(spec, policy)
+    assert policy.heard == ["collected"]
+
+
+@pytest.mark.parametrize("u", [math.nan, math.inf, -math.inf])
+def test_a_heading_that_is_not_finite_is_refused(u):
+    with pytest.raises(ValueError, match=f"^heading: must be finite, got {u}$"):
+        run_mrcp(mission_from_dict(BASIC), Scripted(heading=u))
+
+
+def test_a_policy_without_the_protocol_is_refused_before_the_run():
+    class Uncounted:
+        def attach(self, system, sim) -> None:
+            sim.bus.subscribe(self)
+            system.set_heading(0, 0.0)
+
+        def on_event(self, event, view) -> None:
+            raise AssertionError("the run started")
+
+    spec = mission_from_dict(BASIC)
+    with pytest.raises(TypeError, match="^policy: Uncounted has no replans attribute"):
+        run_mrcp(spec, Uncounted())
+    with pytest.raises(TypeError, match=r"^policy: object has no attach\(system, sim\) method"):
+        run_mrcp(spec, object())

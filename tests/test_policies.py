@@ -11,6 +11,7 @@ import pytest
 
 import policies
 from analysis.cli import main
+from policies.crh import Crh
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mrcp-random.toml"
 
@@ -27,6 +28,10 @@ class StayHome:
             system.go_home(j)
 
 
+class Farthest(StayHome):
+    """Another policy (another qualified name)."""
+
+
 @pytest.fixture
 def plugins(monkeypatch):
     """Installed entry points replaced by the given (name, value) pairs; a fresh registry."""
@@ -39,12 +44,44 @@ def plugins(monkeypatch):
     return install
 
 
-def test_a_registered_name_is_unique(plugins):
+def test_registering_again_replaces_but_a_taken_name_is_refused(plugins):
     plugins()
     policies.register_policy("stay-home", StayHome)
-    with pytest.raises(ValueError, match="'stay-home' is already registered"):
-        policies.register_policy("stay-home", StayHome)
+
+    class StayHome2(StayHome):  # a re-run notebook cell: a new class, the same qualified name
+        pass
+
+    StayHome2.__qualname__ = StayHome.__qualname__
+    policies.register_policy("stay-home", StayHome2)
+    assert policies.POLICIES["stay-home"] is StayHome2
+    policies.register_policy("crh", Crh)  # the built-in's own factory: nothing changes
+    for name in ("stay-home", "crh"):
+        with pytest.raises(ValueError, match=f"^name: policy '{name}' is already registered"):
+            policies.register_policy(name, Farthest)
+    with pytest.raises(TypeError, match="^factory: must be callable, got str"):
+        policies.register_policy("home", "test_policies:StayHome")
     assert {"crh", "crh-original", "stay-home"} <= set(policies.policy_names())
+
+
+def test_an_unknown_name_lists_the_known_ones(plugins):
+    plugins(("stay-home", "test_policies:StayHome"))
+    with pytest.raises(policies.UnknownPolicyError) as info:
+        policies.make_policy("stay_home")
+    assert str(info.value) == ("policy: unknown 'stay_home' (did you mean 'stay-home'?); known: "
+                               "crh, crh-original, stay-home")
+    assert isinstance(info.value, KeyError) and isinstance(info.value, ValueError)
+
+
+def test_a_broken_plugin_stops_only_the_runs_that_name_it(plugins, tmp_path):
+    plugins(("broken", "mypol.missing:Nope"), ("stay-home", "test_policies:StayHome"))
+    assert policies.policy_names() == ["broken", "crh", "crh-original", "stay-home"]
+    assert isinstance(policies.make_policy("crh", lookahead=2), Crh)
+    assert isinstance(policies.make_policy("stay-home"), StayHome)
+    with pytest.raises(ValueError, match=r"^policy: 'broken' \(mypol.missing:Nope\) cannot be "
+                                         r"loaded: No module named 'mypol'$"):
+        policies.make_policy("broken")
+    out = tmp_path / "home"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--policy", "stay-home"]) == 0
 
 
 def test_an_entry_point_policy_runs_from_the_command_line(plugins, tmp_path):
@@ -58,7 +95,7 @@ def test_an_entry_point_policy_runs_from_the_command_line(plugins, tmp_path):
 
 @pytest.mark.parametrize("pairs, args, message", [
     ([("broken", "no_such_module_here:Policy")], ["--policy", "broken"],
-     "--policy: policy 'broken' (no_such_module_here:Policy): cannot load: No module named"),
+     "--policy: 'broken' (no_such_module_here:Policy) cannot be loaded: No module named"),
     ([("stay-home", "test_policies:StayHome")], ["--policy", "stay-home", "--lookahead", "2"],
      "--policy stay-home: "),
 ])
