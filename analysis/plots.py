@@ -14,11 +14,24 @@ from typing import Any
 import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
+from matplotlib.ticker import MaxNLocator
 
 TARGET_COLOR = "tab:blue"
 BASE_COLOR = "tab:green"
 AGENT_COLOR = "tab:gray"
+BASE_STYLE: dict[str, Any] = {"marker": "s", "ms": 10, "color": BASE_COLOR, "mec": "black",
+                              "mew": 0.6, "ls": "none", "zorder": 3}
+"""The base's marker: a square under the start markers, larger, so both show where they meet."""
+START_STYLE: dict[str, Any] = {"marker": "^", "ms": 6, "mec": "black", "mew": 0.6, "ls": "none",
+                               "zorder": 4}
+"""An agent's start marker (in the agent's colour), above its path and the base."""
+
+
+def start_key() -> Line2D:
+    """The legend's key of the start markers (each drawn in its agent's colour)."""
+    return Line2D([], [], color=AGENT_COLOR, label="start", **START_STYLE)
 
 
 def plot_trajectories(result: Any, path: Path) -> None:
@@ -37,28 +50,29 @@ def plot_trajectories(result: Any, path: Path) -> None:
         x, y = target.position
         ax.plot([x], [y], "o", color=TARGET_COLOR, ms=5, label="targets" if i == 0 else None)
         for r in _ranges(target, mission.N):
-            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8, color=TARGET_COLOR,
-                                label="target range" if i == 0 else None))
+            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8,
+                                color=TARGET_COLOR, label="target range" if i == 0 else None))
         ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     if mission.base is not None:
         x, y = mission.base.position
-        ax.plot([x], [y], "s", color=BASE_COLOR, ms=7, label="base")
+        ax.plot([x], [y], label="base", **BASE_STYLE)
         for r in _ranges(mission.base, mission.N):
-            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8, color=BASE_COLOR,
-                                label="base range"))
+            ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8,
+                                color=BASE_COLOR, label="base range"))
     colors = matplotlib.colormaps["tab10"].colors
     for j, positions in enumerate(result.paths):
         color = colors[(j + 3) % len(colors)]
         ax.plot(positions[:, 0], positions[:, 1], "-", lw=1.2, color=color, label=f"agent {j}")
-        ax.plot(positions[:1, 0], positions[:1, 1], "^", color=color, ms=6)
+        ax.plot(positions[:1, 0], positions[:1, 1], color=color, **START_STYLE)
     pad = 0.03 * max(x1 - x0, y1 - y0)
     ax.set_xlim(x0 - pad, x1 + pad)
     ax.set_ylim(y0 - pad, y1 + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_title(f"{mission.name or 'mission'}: trajectories (start ^)", parse_math=False)  # a name is text
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    ax.set_title(f"{mission.name or 'mission'}: trajectories", parse_math=False)  # a name is text
+    ax.legend(handles=[*ax.get_legend_handles_labels()[0], start_key()], loc="upper left",
+              bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     _save(fig, path)
 
 
@@ -111,6 +125,7 @@ def plot_convergence(history: Any, path: Path, title: str = "") -> None:
     ax.plot(it, history["J1"], "-", lw=0.8, color=TARGET_COLOR, label="J1")
     ax.plot(it, history["J2"], "-", lw=0.8, color=BASE_COLOR, label="J2")
     ax.set_xlabel("iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("objective")
     ax.set_title(f"{title}: convergence" if title else "convergence", parse_math=False)
     ax.grid(True, lw=0.3)

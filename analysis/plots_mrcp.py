@@ -7,34 +7,69 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+from matplotlib.figure import Figure
+from matplotlib.ticker import LogFormatter
 
-from analysis.plots import BASE_COLOR, TARGET_COLOR, _figure, _save
+from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure, _save,
+                            start_key)
 
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
-    """One run on ``ax``: targets (collected: filled), the base, each agent's path."""
+    """One run on ``ax``: the base, the targets (hollow: not collected), each agent's path and
+    start; titled ``title`` (default: the mission's name) and the run's total reward."""
     system = result.system
     Y = system.Y[: system.n]
     done = system.collector[: system.n] >= 0
-    ax.plot(Y[done, 0], Y[done, 1], "o", color=TARGET_COLOR, ms=3)
-    ax.plot(Y[~done, 0], Y[~done, 1], "o", mfc="none", color=TARGET_COLOR, ms=3)
-    ax.plot([system.base[0]], [system.base[1]], "^", color=BASE_COLOR, ms=6)
+    ax.plot([system.base[0]], [system.base[1]], label="base", **BASE_STYLE)
+    ax.plot(Y[done, 0], Y[done, 1], "o", color=TARGET_COLOR, ms=4, label="target, collected")
+    ax.plot(Y[~done, 0], Y[~done, 1], "o", mfc="none", color=TARGET_COLOR, ms=4,
+            label="target, not collected")
     colors = matplotlib.colormaps["tab10"].colors
     for j, path in enumerate(result.paths):
-        ax.plot(path[:, 1], path[:, 2], "-", lw=0.9, color=colors[(j + 3) % len(colors)])
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_title(title or result.mission.name, fontsize=8, parse_math=False)  # a name is text, not TeX
+        color = colors[(j + 3) % len(colors)]
+        ax.plot(path[:, 1], path[:, 2], "-", lw=0.9, color=color, label=f"agent {j}")
+        ax.plot(path[:1, 1], path[:1, 2], color=color, **START_STYLE)
+    # equal aspect by the limits: a box shrunk to it lets the layout clip the y label
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x", fontsize=8)
+    ax.set_ylabel("y", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.set_title(_title(result, title), fontsize=9, parse_math=False)  # a name is text, not TeX
 
 
-def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path, columns: int = 4) -> None:
-    """A grid of runs, each with its title; base ^, targets o (hollow: not collected)."""
-    rows = -(-len(results) // columns)
-    fig = _figure((2.6 * columns, 2.6 * rows))
+def _title(result: Any, title: str) -> str:
+    """``title`` (default: the mission's name) and, on a second line, the run's total reward,
+    unless the title already shows it to two decimals (as the experiments' titles do)."""
+    name = title or result.mission.name or "mission"
+    reward = result.summary.get("total_reward")
+    if reward is None or f"{reward:.2f}" in name:
+        return name
+    return f"{name}\ntotal reward {reward:.2f}"
+
+
+def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path,
+                           columns: int = 4) -> None:
+    """A grid of runs (at most ``columns`` a row, the rows as even as can be: 3 runs in one row
+    of 3, 5 in two of 3), each drawn by :func:`draw_mrcp`, with one legend for all the panels."""
+    rows = -(-len(results) // max(columns, 1))
+    columns = max(1, -(-len(results) // max(rows, 1)))
+    panel = 4.8 if columns == 1 else 3.4
+    fig = _figure((panel * columns + 1.4, panel * rows + 0.4))
     for k, (result, title) in enumerate(results):
         draw_mrcp(fig.add_subplot(rows, columns, k + 1), result, title)
+    _shared_legend(fig)
     _save(fig, path)
+
+
+def _shared_legend(fig: Figure) -> None:
+    """One legend, right of the panels, of every label on them (the first artist of each: the
+    styles are the same in every panel) and the start markers' key."""
+    keys: dict[str, Any] = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            keys.setdefault(label, handle)
+    fig.legend(handles=[*keys.values(), start_key()], loc="outside right upper", fontsize=8,
+               frameon=False)
 
 
 def plot_lookahead(table: Any, path: Path, columns: int = 3) -> None:
@@ -63,9 +98,10 @@ def plot_lookahead(table: Any, path: Path, columns: int = 3) -> None:
 
 
 def plot_event_vs_time(table: Any, path: Path) -> None:
-    """Decisions (log scale) and total reward of each re-solving mode, one line per mission
-    (columns ``mission, mode, decisions, total_reward``)."""
-    fig = _figure((8.0, 3.0))
+    """Decisions (log scale, plain numbers) and total reward of each re-solving mode, one line
+    per mission (columns ``mission, mode, decisions, total_reward``)."""
+    fig = _figure((8.0, 3.4))
+    fig.suptitle("Event- vs time-driven re-solving of the CRH", fontsize=10)
     modes = list(dict.fromkeys(table["mode"]))
     x = range(len(modes))
     for k, column in enumerate(("decisions", "total_reward")):
@@ -75,9 +111,13 @@ def plot_event_vs_time(table: Any, path: Path) -> None:
             ax.plot(x, values, "o-", lw=0.8, label=f"mission {mission}")
         ax.set_xticks(list(x))
         ax.set_xticklabels(modes, fontsize=7)
+        ax.set_xlabel("re-solving mode", fontsize=8)
         ax.set_ylabel(column.replace("_", " "), fontsize=8)
         if column == "decisions":
             ax.set_yscale("log")
-        ax.tick_params(labelsize=7)
+            ax.yaxis.set_major_formatter(LogFormatter())  # 60, not 6 x 10^1
+            ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False,
+                                                      minor_thresholds=(2, 0.5)))
+        ax.tick_params(which="both", labelsize=7)
     fig.axes[0].legend(fontsize=6)
     _save(fig, path)

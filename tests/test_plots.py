@@ -6,10 +6,12 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import matplotlib.image
 import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
+import analysis.plots
 from analysis.plots import plot_convergence, plot_queues, plot_trajectories
 from analysis.plots_mrcp import draw_mrcp, plot_mrcp_trajectories
 from models.mission import load_mission
@@ -26,15 +28,60 @@ def test_harvesting_figures_draw_a_math_like_name_as_text(name, tmp_path):
     result = simulate(replace(load_mission(EXAMPLES / "case-i.toml"), name=name), seed=0)
     plot_trajectories(result, tmp_path / "t.png")
     plot_queues(result, tmp_path / "q.png")
-    plot_convergence(pd.DataFrame({"iteration": [0, 1], "J": [1.0, 0.5], "J1": [0.6, 0.4], "J2": [0.5, 0.3]}), tmp_path / "c.png", title=name)
+    history = pd.DataFrame({"iteration": [0, 1], "J": [1.0, 0.5], "J1": [0.6, 0.4],
+                            "J2": [0.5, 0.3]})
+    plot_convergence(history, tmp_path / "c.png", title=name)
     assert all((tmp_path / f).stat().st_size > 0 for f in ("t.png", "q.png", "c.png"))
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_mrcp_figures_draw_a_math_like_name_as_text(name, tmp_path):
-    result = run_mrcp(replace(load_mission(EXAMPLES / "mrcp-random.toml"), name=name), Crh(lookahead=1))
+    mission = replace(load_mission(EXAMPLES / "mrcp-random.toml"), name=name)
+    result = run_mrcp(mission, Crh(lookahead=1))
     plot_mrcp_trajectories([(result, name)], tmp_path / "m.png")
     assert (tmp_path / "m.png").stat().st_size > 0
     ax = Figure().add_subplot()
     draw_mrcp(ax, result)
-    assert ax.get_title() == name
+    assert ax.get_title().splitlines()[0] == name
+
+
+@pytest.fixture
+def drawn(monkeypatch) -> list[Figure]:
+    """The figures the harvesting plots save (still written to their files)."""
+    figures: list[Figure] = []
+    save = analysis.plots._save
+
+    def keep(fig: Figure, path: Path) -> None:
+        figures.append(fig)
+        save(fig, path)
+
+    monkeypatch.setattr(analysis.plots, "_save", keep)
+    return figures
+
+
+def test_starts_and_base_are_drawn_above_the_paths(drawn, tmp_path):
+    """case-ii's agents start at the base: the paths passing there hid the base and the first
+    agent's start; the base and the starts lie above every path, the starts above the base."""
+    result = simulate(load_mission(EXAMPLES / "case-ii.toml"), seed=0)
+    plot_trajectories(result, tmp_path / "t.png")
+    (ax,) = drawn[0].axes
+    lines = ax.get_lines()
+    base = next(line for line in lines if line.get_label() == "base")
+    starts = [line for line in lines if line.get_marker() == "^"]
+    paths = [line for line in lines if line.get_label().startswith("agent")]
+    assert len(starts) == len(paths) == 2 and base.get_marker() == "s"
+    assert all(s.get_zorder() > base.get_zorder() > p.get_zorder() for s in starts for p in paths)
+    assert base.get_markersize() > max(s.get_markersize() for s in starts)  # its rim shows
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert {"base", "agent 0", "agent 1", "start"} <= set(labels)
+
+
+def test_convergence_has_integer_iteration_ticks(drawn, tmp_path):
+    history = pd.DataFrame({"iteration": range(5), "J": [0.4, 0.3, 0.28, 0.27, 0.24],
+                            "J1": [0.15] * 5, "J2": [0.2] * 5})
+    plot_convergence(history, tmp_path / "c.png", title="case-i")
+    (ax,) = drawn[0].axes
+    low, high = ax.get_xlim()
+    ticks = [t for t in ax.get_xticks() if low <= t <= high]
+    assert ticks == [0, 1, 2, 3, 4]
+    assert matplotlib.image.imread(tmp_path / "c.png").shape[1] >= 720

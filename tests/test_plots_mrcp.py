@@ -1,0 +1,105 @@
+"""MRCP figures are legible: a real size, axes with ticks and labels, one legend naming every
+symbol, the base and start markers of the harvesting plots, no empty grid cells; the
+event-vs-time figure has a title and plain-number ticks on its log axis."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.image
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+
+import analysis.plots_mrcp
+from analysis.plots_mrcp import plot_event_vs_time, plot_mrcp_trajectories
+from models.mission import load_mission
+from models.mrcp import run_mrcp
+from policies.crh import Crh
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+KEYS = ["base", "target, collected", "target, not collected", "agent 0", "agent 1", "start"]
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_mrcp(load_mission(EXAMPLES / "mrcp-random.toml"), Crh(lookahead=1))
+
+
+@pytest.fixture
+def drawn(monkeypatch) -> list[Figure]:
+    """The figures the MRCP plots save (still written to their files)."""
+    figures: list[Figure] = []
+    save = analysis.plots_mrcp._save
+
+    def keep(fig: Figure, path: Path) -> None:
+        figures.append(fig)
+        save(fig, path)
+
+    monkeypatch.setattr(analysis.plots_mrcp, "_save", keep)
+    return figures
+
+
+def test_one_run_is_legible(result, drawn, tmp_path):
+    """``edmas simulate``'s figure: at least the harvesting plots' 720 px, ticks, labels, a
+    legend of every symbol, a title with the name and total reward."""
+    plot_mrcp_trajectories([(result, "mrcp-random")], tmp_path / "m.png", columns=1)
+    height, width, _ = matplotlib.image.imread(tmp_path / "m.png").shape
+    assert width >= 720 and height >= 600
+    (ax,) = drawn[0].axes
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
+    assert all(any(t.get_text() for t in labels)
+               for labels in (ax.get_xticklabels(), ax.get_yticklabels()))
+    (legend,) = drawn[0].legends
+    assert [t.get_text() for t in legend.get_texts()] == KEYS
+    reward = result.summary["total_reward"]
+    assert ax.get_title() == f"mrcp-random\ntotal reward {reward:.2f}"
+
+
+def test_base_and_start_markers_match_the_harvesting_plots(result):
+    """Base: a square; each start: a triangle above the base, both above the paths."""
+    ax = Figure().add_subplot()
+    analysis.plots_mrcp.draw_mrcp(ax, result)
+    lines = ax.get_lines()
+    base = next(line for line in lines if line.get_label() == "base")
+    starts = [line for line in lines if line.get_marker() == "^"]
+    paths = [line for line in lines if line.get_label().startswith("agent")]
+    assert base.get_marker() == "s" and len(starts) == len(paths) == 2
+    assert all(s.get_zorder() > base.get_zorder() > p.get_zorder() for s in starts for p in paths)
+
+
+def test_a_title_showing_the_reward_is_kept(result):
+    ax = Figure().add_subplot()
+    title = f"mission 1, original: {result.summary['total_reward']:.2f}"
+    analysis.plots_mrcp.draw_mrcp(ax, result, title)
+    assert ax.get_title() == title
+
+
+@pytest.mark.parametrize(("runs", "grid"), [(3, (1, 3)), (5, (2, 3))])
+def test_grid_fits_the_runs_with_one_legend(runs, grid, result, drawn, tmp_path):
+    """With the default four columns, 3 runs (table-2.1 --quick) take one row of 3 (no blank
+    quarter), 5 two rows of 3; every panel is drawn, one shared legend and none in the panels."""
+    plot_mrcp_trajectories([(result, f"run {k}") for k in range(runs)], tmp_path / "g.png")
+    fig = drawn[0]
+    assert len(fig.axes) == runs
+    assert {ax.get_subplotspec().get_geometry()[:2] for ax in fig.axes} == {grid}
+    assert all(ax.get_lines() and ax.get_legend() is None for ax in fig.axes)
+    assert len(fig.legends) == 1
+    height, width, _ = matplotlib.image.imread(tmp_path / "g.png").shape
+    assert width >= grid[1] * 300 and height >= grid[0] * 300
+
+
+@pytest.mark.parametrize("decisions", [[26, 22, 900, 170, 47], [26, 22, 170, 47, 30]])
+def test_event_vs_time_has_a_title_and_plain_log_ticks(decisions, drawn, tmp_path):
+    """The decisions axis (log) is labelled in plain numbers (``60``, not ``6 x 10^1``)."""
+    modes = ["event", "event h=H", "time P=1", "time P=5", "time P=20"]
+    table = pd.DataFrame({"mission": 1, "mode": modes, "decisions": decisions,
+                          "total_reward": [33.1, 33.1, 33.0, 32.9, 31.9]})
+    plot_event_vs_time(table, tmp_path / "e.png")
+    fig = drawn[0]
+    assert fig.get_suptitle()
+    axis = fig.axes[0].yaxis
+    texts = [t.get_text() for t in axis.get_majorticklabels() + axis.get_minorticklabels()]
+    shown = [text for text in texts if text]
+    assert len(shown) >= 2
+    assert all(text.isdigit() for text in shown), shown
