@@ -146,8 +146,7 @@ def table_2_2(out_dir: Path, quick: bool) -> ExperimentOutput:
     figure = "table-2.2-mission1.png"
     first = table_2_2_mission(1, targets)
     results = [(run_mrcp(first, p), f"mission 1, {key}") for key, p in policies_2_2().items()]
-    plot_mrcp_trajectories([(r, f"{t}: {r.summary['total_reward']:.2f}") for r, t in results],
-                           out_dir / figure, columns=2)
+    plot_mrcp_trajectories(results, out_dir / figure, columns=2)
     incomplete = int(len(runs) * 2 - runs["original_complete"].sum() - runs["crh3_complete"].sum())
     ten = table.mean(numeric_only=True)
     gain = {q: 100.0 * (runs[f"crh3_{q}"].mean() / runs[f"original_{q}"].mean() - 1.0)
@@ -257,7 +256,7 @@ def compare(mission: Any, policies: dict[str, Any]) -> tuple[pd.DataFrame, list[
                      "collected": s["collected"], "targets": s["targets"],
                      "mission_time": s["mission_time"], "decisions": s["replans"],
                      "reversals": sum(heading_reversals(result)), "complete": s["complete"]})
-        runs.append((result, f"{label}: {s['total_reward']:.2f}, {s['collected']} collected"))
+        runs.append((result, f"{label}: {s['collected']} collected"))
     return pd.DataFrame(rows), runs
 
 

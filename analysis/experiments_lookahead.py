@@ -224,8 +224,7 @@ def table_2_3(out_dir: Path, quick: bool) -> ExperimentOutput:
                             f"last_reward_time_{tag}": last_reward_time(run),
                             f"wall_time_s_{tag}": wall})
                 if layout == "clustered" and k == 0:
-                    reward = run.summary["total_reward"]
-                    shown.append((run, f"clustered 1, gamma = {gamma:g}: {reward:.2f}"))
+                    shown.append((run, f"clustered 1, gamma = {gamma:g}"))
             g0, g3 = (f"reward_gamma_{g:g}" for g in TABLE_2_3_GAMMAS)
             row["change_pct"] = 100.0 * (row[g3] - row[g0]) / row[g0]
             thesis = THESIS_TABLE_2_3[k] if layout == "clustered" else (np.nan,) * 4

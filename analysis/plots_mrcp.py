@@ -38,13 +38,10 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
 
 
 def _title(result: Any, title: str) -> str:
-    """``title`` (default: the mission's name) and, on a second line, the run's total reward,
-    unless the title already shows it to two decimals (as the experiments' titles do)."""
+    """``title`` (default: the mission's name) and, on a second line, the run's total reward."""
     name = title or result.mission.name or "mission"
     reward = result.summary.get("total_reward")
-    if reward is None or f"{reward:.2f}" in name:
-        return name
-    return f"{name}\ntotal reward {reward:.2f}"
+    return name if reward is None else f"{name}\ntotal reward {reward:.2f}"
 
 
 def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path,

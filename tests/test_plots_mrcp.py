@@ -68,11 +68,10 @@ def test_base_and_start_markers_match_the_harvesting_plots(result):
     assert all(s.get_zorder() > base.get_zorder() > p.get_zorder() for s in starts for p in paths)
 
 
-def test_a_title_showing_the_reward_is_kept(result):
+def test_a_given_title_gets_the_reward_below_it(result):
     ax = Figure().add_subplot()
-    title = f"mission 1, original: {result.summary['total_reward']:.2f}"
-    analysis.plots_mrcp.draw_mrcp(ax, result, title)
-    assert ax.get_title() == title
+    analysis.plots_mrcp.draw_mrcp(ax, result, "mission 1, original")
+    assert ax.get_title() == f"mission 1, original\ntotal reward {result.summary['total_reward']:.2f}"
 
 
 @pytest.mark.parametrize(("runs", "grid"), [(3, (1, 3)), (5, (2, 3))])
