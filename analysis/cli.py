@@ -273,6 +273,10 @@ def _crh_args(parser: argparse.ArgumentParser) -> None:
     crh.add_argument("--sensed", choices=SENSED_MODES,
                      help="a newly sensed target triggers a decision (replan, default) or waits "
                      "for the next one due (wait)")
+    crh.add_argument("--policy-arg", dest="policy_arg", action="append", type=_policy_arg,
+                     metavar="KEY=VALUE",
+                     help="a further keyword argument of the policy's factory (repeatable; "
+                     "VALUE is read as a TOML value, else as text), e.g. a plug-in's own option")
     crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
                      help="h_k: to the first multiple-immediate-target event (mit, default, "
                      "(2.24)) or H_k itself (planning)")
@@ -347,20 +351,25 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
     if name not in known:
         raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(known)}")
     params = {key: getattr(args, key) for key in CRH_OPTIONS[1:] if getattr(args, key) is not None}
+    for key, value in args.policy_arg or ():
+        if key in params or key in CRH_OPTIONS:
+            raise UsageError(f"--policy-arg: {key} has its own flag --{_flag(key)}")
+        params[key] = value
     try:
         policy = make_policy(name, **params)
     except ValueError as exc:  # "lookahead: does not apply to the original CRH", a broken plug-in
         field, _, problem = str(exc).partition(":")
         raise UsageError(f"--{_flag(field)}:{problem}") from None
     except TypeError as exc:  # a plug-in's factory that does not take an option
-        given = ", ".join(f"--{_flag(key)}" for key in params) or "none"
+        given = ", ".join(f"--{_flag(key)}" if key in CRH_OPTIONS else f"--policy-arg {key}"
+                          for key in params) or "none"
         raise UsageError(f"--policy {name}: {exc} (options given: {given})") from None
     return name, params, policy
 
 
 def _no_crh_options(args: argparse.Namespace) -> None:
     """Refuse the MRCP controller's options for a mission of another kind."""
-    for option in CRH_OPTIONS:
+    for option in (*CRH_OPTIONS, "policy_arg"):
         if getattr(args, option) is not None:
             raise UsageError(f"--{_flag(option)}: only applies to missions of kind mrcp")
 
@@ -785,6 +794,24 @@ def _out_folder(text: str) -> Path:
     if path.resolve().parent == path.resolve():
         raise argparse.ArgumentTypeError(f"must not be the filesystem root, got {text!r}")
     return path
+
+
+def _policy_arg(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--policy-arg``: an identifier, and VALUE as TOML reads it (``5``,
+    ``0.5``, ``true``, ``"a"``, ``[1, 2]``), else the text itself (so are TOML dates, which
+    JSON records could not hold)."""
+    import datetime
+    import tomllib
+
+    key, equals, value = text.partition("=")
+    key = key.strip()
+    if not equals or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a name, got {text!r}")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value
+    return key, value if isinstance(parsed, (datetime.date, datetime.time)) else parsed
 
 
 def _ellipses_count(text: str) -> int | str:

@@ -154,3 +154,30 @@ def test_run_replicates_an_mrcp_mission_with_its_controller(tmp_path, capsys):
 def test_table_2_1_is_registered(capsys):
     assert main(["list"]) == 0
     assert "table-2.1" in capsys.readouterr().out
+
+
+def test_policy_args_reach_the_factory_as_toml_values(tmp_path, monkeypatch, capsys):
+    """--policy-arg passes a plug-in's own options (a number, a list, a string, plain text) to
+    its factory and into summary.json; a CRH option keeps its own flag."""
+    import policies
+
+    given = {}
+
+    def factory(**params):
+        given.update(params)
+        return Crh(lookahead=params.get("lookahead", 1))
+
+    monkeypatch.setitem(policies.POLICIES, "kwargs-probe", factory)
+    out = tmp_path / "probe"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--policy", "kwargs-probe",
+                 "--lookahead", "2", "--policy-arg", "every=5", "--policy-arg", "w=[1, 2.5]",
+                 "--policy-arg", 'tag="a b"', "--policy-arg", "mode=fast"]) == 0
+    expected = {"lookahead": 2, "every": 5, "w": [1, 2.5], "tag": "a b", "mode": "fast"}
+    assert given == expected
+    assert json.loads((out / "summary.json").read_text())["params"] == expected
+    for arg, message in (("lookahead=3", "--policy-arg: lookahead has its own flag --lookahead"),
+                         ("every", "--policy-arg: expected KEY=VALUE")):
+        assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "x"), "--policy",
+                     "kwargs-probe", "--policy-arg", arg]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
