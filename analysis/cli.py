@@ -338,11 +338,7 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
     if args.engine != "event" or args.dt is not None:
         raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
                          "controller is --replan time --period P)")
-    if args.replan == "time" and args.period is None:
-        raise UsageError("--period: required with --replan time (a period > 0)")
-    if args.period is not None and args.replan != "time":
-        raise UsageError("--period: only applies to --replan time")
-    if args.period is not None:
+    if args.period is not None:  # how --period goes with --replan is the controller's to check
         _check_period(args.period, mission)
     from policies import make_policy, policy_names
 

@@ -59,6 +59,19 @@ SENSED_MODES = ("replan", "wait")
 ACTION_HORIZONS = ("mit", "planning")
 ACTIVE_SETS = {"lemma": active_targets, "exact": arc_targets}
 
+
+def check_replan(replan: str, period: float | None) -> None:
+    """A controller's re-solving mode: at events, or (time-driven) every ``period`` > 0, which
+    applies to that mode only."""
+    if replan not in REPLAN_MODES:
+        raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {replan!r}")
+    if replan == "time" and period is None:
+        raise ValueError("period: required with replan 'time' (a period > 0)")
+    if period is not None and replan != "time":
+        raise ValueError(f"period: only applies to replan 'time', got replan {replan!r}")
+    if period is not None and not period > 0:
+        raise ValueError(f"period: the time-driven controller needs a period > 0, got {period}")
+
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
                             "multiple-immediate-target", "horizon"})
 
@@ -104,8 +117,7 @@ class CrhParams:
         if not 0.0 <= self.delta < 0.5:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
         check_neighbour_count(self.b)
-        if self.replan not in REPLAN_MODES:
-            raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
+        check_replan(self.replan, self.period)
         if self.refine not in REFINERS:
             raise ValueError(f"refine: must be one of {tuple(REFINERS)}, got {self.refine!r}")
         if self.active not in ACTIVE_SETS:
@@ -119,9 +131,6 @@ class CrhParams:
         if self.action_horizon not in ACTION_HORIZONS:
             raise ValueError(f"action_horizon: must be one of {ACTION_HORIZONS}, "
                              f"got {self.action_horizon!r}")
-        if self.replan == "time" and not (self.period is not None and self.period > 0):
-            raise ValueError(f"period: the time-driven controller needs a period > 0, "
-                             f"got {self.period}")
 
 
 @dataclass(frozen=True)

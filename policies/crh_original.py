@@ -31,7 +31,7 @@ import numpy as np
 from des.kernel import Simulation
 from models.mrcp import MrcpSystem, MrcpView
 from models.mrcp_spec import discount
-from policies.crh import REPLAN_MODES, SENSED_MODES, Crh
+from policies.crh import SENSED_MODES, Crh, check_replan
 from policies.crh_terms import (check_neighbour_count, distances, planning_horizon,
                                 relative_proximity)
 
@@ -69,11 +69,7 @@ class OriginalParams:
             raise ValueError(f"grid, polish: must be >= 1, got {self.grid}, {self.polish}")
         if not self.tol > 0.0:
             raise ValueError(f"tol: must be > 0, got {self.tol}")
-        if self.replan not in REPLAN_MODES:
-            raise ValueError(f"replan: must be one of {REPLAN_MODES}, got {self.replan!r}")
-        if self.replan == "time" and not (self.period is not None and self.period > 0):
-            raise ValueError(f"period: the time-driven controller needs a period > 0, "
-                             f"got {self.period}")
+        check_replan(self.replan, self.period)
         if self.sensed not in SENSED_MODES:
             raise ValueError(f"sensed: must be one of {SENSED_MODES}, got {self.sensed!r}")
 

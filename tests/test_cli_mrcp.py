@@ -158,7 +158,8 @@ def test_table_2_1_is_registered(capsys):
 
 def test_policy_args_reach_the_factory_as_toml_values(tmp_path, monkeypatch, capsys):
     """--policy-arg passes a plug-in's own options (a number, a list, a string, plain text) to
-    its factory and into summary.json; a CRH option keeps its own flag."""
+    its factory and into summary.json; a CRH option keeps its own flag, and --period reaches a
+    plug-in without --replan time (how the two go together is the CRH's rule)."""
     import policies
 
     given = {}
@@ -170,9 +171,9 @@ def test_policy_args_reach_the_factory_as_toml_values(tmp_path, monkeypatch, cap
     monkeypatch.setitem(policies.POLICIES, "kwargs-probe", factory)
     out = tmp_path / "probe"
     assert main(["simulate", str(EXAMPLE), "--out", str(out), "--policy", "kwargs-probe",
-                 "--lookahead", "2", "--policy-arg", "every=5", "--policy-arg", "w=[1, 2.5]",
+                 "--lookahead", "2", "--period", "4", "--policy-arg", "every=5", "--policy-arg", "w=[1, 2.5]",
                  "--policy-arg", 'tag="a b"', "--policy-arg", "mode=fast"]) == 0
-    expected = {"lookahead": 2, "every": 5, "w": [1, 2.5], "tag": "a b", "mode": "fast"}
+    expected = {"lookahead": 2, "period": 4.0, "every": 5, "w": [1, 2.5], "tag": "a b", "mode": "fast"}
     assert given == expected
     assert json.loads((out / "summary.json").read_text())["params"] == expected
     for arg, message in (("lookahead=3", "--policy-arg: lookahead has its own flag --lookahead"),
