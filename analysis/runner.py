@@ -27,12 +27,15 @@ import ipaddress
 import json
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import re
+import signal
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +111,9 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
     """A :class:`concurrent.futures.Executor` on the Dask cluster whose scheduler listens at
     ``address`` (e.g. ``tcp://10.0.0.5:8786``, as ``dask scheduler`` prints it); the client is
     closed on exit. The workers must be able to import edmas: install it where they run.
+    If no worker is connected yet, one line on stderr says so (the scheduler would hold the
+    replications silently); the batch still waits for workers, with no time limit, since they
+    may start later (e.g. once a job queue grants them).
     Raises :class:`RunnerError` if the address is malformed (:func:`check_scheduler_address`),
     Dask is not installed or the scheduler cannot be reached within ``timeout`` seconds
     (default :data:`SCHEDULER_TIMEOUT`)."""
@@ -123,6 +129,9 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
         raise RunnerError(f"{address}: cannot reach a Dask scheduler there ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else 'no answer'})") from None
     try:
+        if not client.nthreads():
+            print(f"edmas: waiting for Dask workers at {address} (none connected yet)",
+                  file=sys.stderr, flush=True)
         yield client.get_executor()
     finally:
         client.close()
@@ -181,10 +190,7 @@ def run_replications(
         elif executor is not None:
             _run_parallel(executor, fn, seeds, todo, metrics, record)
         else:
-            context = multiprocessing.get_context("spawn")
-            with cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
-                                        mp_context=context) as pool:
-                _run_parallel(pool, fn, seeds, todo, metrics, record)
+            _run_in_processes(min(jobs, len(todo)), fn, seeds, todo, metrics, record)
     final = [rows[k] for k in range(len(seeds))]
     _write_rows(out_csv, header, final)
     frame = pd.DataFrame(final, columns=header)
@@ -252,20 +258,114 @@ def _run_parallel(
     metrics: Sequence[str],
     record: Callable[[Row], None],
 ) -> None:
-    """Submit the replications in ``todo`` and record each as it completes."""
-    futures = {executor.submit(_timed_call, fn, seeds[k]): k for k in todo}
+    """Submit the replications in ``todo`` and record each as it completes; on an interrupt,
+    cancel those not started."""
+    futures = _submit(executor, fn, seeds, todo)
     try:
-        for future in cf.as_completed(futures):
-            k = futures[future]
-            try:
-                outcome = future.result()
-            except Exception as exc:  # noqa: BLE001 -- a worker died or its result was lost
-                outcome = (None, math.nan, _describe(exc))
-            record(_row(k, seeds[k], metrics, *outcome))
+        _collect(futures, seeds, metrics, record)
     except BaseException:
         for future in futures:
             future.cancel()
         raise
+
+
+def _submit(executor: cf.Executor, fn: ReplicationFn, seeds: Sequence[int],
+            todo: Sequence[int]) -> dict[cf.Future[Any], int]:
+    """The future of each replication in ``todo``, mapped to its index."""
+    return {executor.submit(_timed_call, fn, seeds[k]): k for k in todo}
+
+
+def _collect(futures: Mapping[cf.Future[Any], int], seeds: Sequence[int], metrics: Sequence[str],
+             record: Callable[[Row], None]) -> None:
+    """Record each replication as its future completes; a lost result is an error row."""
+    for future in cf.as_completed(futures):
+        k = futures[future]
+        try:
+            outcome = future.result()
+        except Exception as exc:  # noqa: BLE001 -- a worker died or its result was lost
+            outcome = (None, math.nan, _describe(exc))
+        record(_row(k, seeds[k], metrics, *outcome))
+
+
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, name))
+"""The signals that stop a batch (``edmas`` handles them, see ``docs/cli.md``); pool workers
+ignore them."""
+
+
+def _run_in_processes(
+    workers: int,
+    fn: ReplicationFn,
+    seeds: Sequence[int],
+    todo: Sequence[int],
+    metrics: Sequence[str],
+    record: Callable[[Row], None],
+) -> None:
+    """Run the replications in ``todo`` in ``workers`` spawned processes and record each as it
+    completes.
+
+    Only this process acts on :data:`STOP_SIGNALS`, which a terminal (Ctrl-C, hangup) and
+    ``timeout`` send to the whole process group: workers killed by them break the pool, whose
+    thread then fails on the futures cancelled here, printing a traceback. So the workers
+    ignore them (:func:`_shielded_spawns`, :func:`_ignore_stop_signals`); on an interrupt (or
+    any other exception) this process kills them instead of waiting for the running
+    replications, and leaves cancelling the others to the pool's own thread."""
+    pool: cf.ProcessPoolExecutor | None = None
+    try:
+        with _shielded_spawns():
+            pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                          initializer=_ignore_stop_signals)
+            futures = _submit(pool, fn, seeds, todo)
+        _collect(futures, seeds, metrics, record)
+    except BaseException:
+        if pool is not None:
+            _kill_workers(pool)
+        raise
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+
+
+@contextlib.contextmanager
+def _shielded_spawns() -> Iterator[None]:
+    """Block :data:`STOP_SIGNALS` in this thread while the block runs, so that the processes
+    started in it inherit them blocked: a pool worker until its initializer ignores them, and
+    multiprocessing's resource tracker for good (it ignores SIGINT and SIGTERM itself, not
+    SIGHUP: killed by a hangup, it printed a KeyError per semaphore at exit). The tracker is
+    started here, before the workers, because it unblocks SIGINT and SIGTERM after it starts.
+    A signal that arrives meanwhile still reaches this process (through another thread, or
+    when the block ends).
+    No-op without POSIX signal masks (Windows, where no process group gets the signals)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+def _ignore_stop_signals() -> None:
+    """Initializer of the pool's workers: ignore :data:`STOP_SIGNALS` (a signal to the process
+    group is for the parent, which stops the workers itself) and unblock them again."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+def _kill_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """SIGKILL the pool's workers (they ignore the stop signals, and a replication may run for
+    minutes) and wait until they have exited. Python 3.14's ``pool.kill_workers()`` does this;
+    before it, the workers are only in the private ``_processes``."""
+    workers = list((pool._processes or {}).values())  # noqa: SLF001 -- None once shut down
+    for worker in workers:
+        worker.kill()
+    for worker in workers:
+        multiprocessing.connection.wait([worker.sentinel])
 
 
 def _row(k: int, seed: int, metrics: Sequence[str], values: Mapping[str, float] | None,

@@ -6,13 +6,18 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import json
+import multiprocessing
 import os
+import signal
 import stat
+import threading
+import time
 
 import numpy as np
 import pytest
 
-from analysis.runner import RunnerError, columns, load_finished, run_replications
+from analysis.runner import (RunnerError, columns, dask_executor, load_finished,
+                             run_replications)
 
 METRICS = ("J", "J1", "J2")
 
@@ -149,3 +154,85 @@ def test_records_get_the_permissions_of_an_ordinary_file(tmp_path, umask):
     expected = stat.S_IMODE((tmp_path / "plain").stat().st_mode)
     for name in ("runs.csv", "runs.json"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == expected == 0o666 & ~umask
+
+
+def stop_signal_state(seed: int) -> dict[str, float]:
+    """In a pool worker: whether SIGINT, SIGTERM and SIGHUP are ignored (J), none of them is
+    blocked (J1), and 0 (J2)."""
+    stops = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    ignored = all(signal.getsignal(s) == signal.SIG_IGN for s in stops)
+    blocked = stops & signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    return {"J": float(ignored), "J1": float(not blocked), "J2": 0.0}
+
+
+def test_pool_workers_ignore_the_stop_signals_and_the_callers_mask_is_kept(tmp_path):
+    """A terminal or timeout signals the whole process group: only the parent may act on it."""
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    rows = run_replications(stop_signal_state, [0, 1], tmp_path / "runs.csv", METRICS, jobs=2,
+                            progress=False)
+    assert rows[list(METRICS)].to_numpy().tolist() == [[1.0, 1.0, 0.0]] * 2
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+
+
+def first_at_once(seed: int) -> dict[str, float]:
+    """Seed 0 at once, the others after a minute."""
+    if seed:
+        time.sleep(60)
+    return toy(seed)
+
+
+def test_an_interrupt_kills_the_workers_at_once_and_keeps_the_finished_rows(tmp_path,
+                                                                             monkeypatch):
+    """Ctrl-C (here SIGUSR1 raising KeyboardInterrupt) does not wait for running replications,
+    leaves no worker behind, and no thread of the pool fails."""
+    out = tmp_path / "runs.csv"
+    failures: list[threading.ExceptHookArgs] = []
+    monkeypatch.setattr(threading, "excepthook", failures.append)
+    main, stop = threading.main_thread().ident, threading.Event()
+
+    def interrupt_after_the_first_row() -> None:
+        while not stop.wait(0.02):
+            if load_finished(out, [0, 1, 2], METRICS):
+                signal.pthread_kill(main, signal.SIGUSR1)
+                return
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGUSR1, handler)
+    watcher = threading.Thread(target=interrupt_after_the_first_row)
+    start = time.monotonic()
+    try:
+        watcher.start()
+        with pytest.raises(KeyboardInterrupt):
+            run_replications(first_at_once, [0, 1, 2], out, METRICS, jobs=2, progress=False)
+    finally:
+        stop.set()
+        watcher.join()
+        signal.signal(signal.SIGUSR1, previous)
+    assert time.monotonic() - start < 30
+    assert sorted(load_finished(out, [0, 1, 2], METRICS)) == [0]
+    assert multiprocessing.active_children() == []
+    assert failures == []
+
+
+def test_a_scheduler_without_workers_says_so_and_the_batch_waits_for_them(tmp_path, capsys):
+    """Dask would hold the replications silently; a worker may still come, so the batch waits."""
+    distributed = pytest.importorskip("distributed")
+    # exits in reverse order: the client is closed (and a stuck batch released) before the
+    # caller's thread is joined
+    with (cf.ThreadPoolExecutor(max_workers=1) as caller,
+          distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                                   dashboard_address=None) as cluster,
+          dask_executor(cluster.scheduler_address) as executor):
+        address = cluster.scheduler_address
+        assert capsys.readouterr().err == (f"edmas: waiting for Dask workers at {address} "
+                                           "(none connected yet)\n")
+        batch = caller.submit(run_replications, toy, [0, 1], tmp_path / "runs.csv", METRICS,
+                              executor=executor, progress=False)
+        time.sleep(0.5)
+        assert not batch.done()
+        cluster.scale(1)
+        assert list(batch.result(timeout=60)["error"]) == ["", ""]
+        with dask_executor(address):
+            assert capsys.readouterr().err == ""
