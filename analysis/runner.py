@@ -34,6 +34,7 @@ import signal
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from multiprocessing import resource_tracker
 from pathlib import Path
@@ -246,8 +247,18 @@ def _timed_call(fn: ReplicationFn, seed: int) -> tuple[Mapping[str, float] | Non
     try:
         values, error = fn(seed), ""
     except Exception as exc:  # noqa: BLE001 -- one failed replication must not stop the batch
-        values, error = None, _describe(exc)
+        values, error = None, _describe(exc) + _raised_at(exc)
     return values, time.perf_counter() - start, error
+
+
+def _raised_at(exc: BaseException) -> str:
+    """`` (at FILE:LINE in FUNCTION)``: where ``exc`` was raised, the innermost frame of its
+    traceback, so that an error row points at the failing code ("" without a traceback)."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return ""
+    last = frames[-1]
+    return f" (at {Path(last.filename).name}:{last.lineno} in {last.name})"
 
 
 def _run_parallel(
@@ -451,6 +462,12 @@ def _check_config(out_csv: Path, config: Mapping[str, Any]) -> None:
         stored = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         stored = None
-    if stored != json.loads(json.dumps(config)):
-        raise RunnerError(f"{out_csv}: was made with another configuration (see {path.name}, "
-                          "mission, engine, dt); use another output folder or delete it")
+    wanted = json.loads(json.dumps(config))
+    if stored != wanted:
+        if isinstance(stored, dict):
+            keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))
+            what = f"{path.name} differs in {', '.join(keys)}"
+        else:
+            what = f"{path.name} is missing or unreadable"
+        raise RunnerError(f"{out_csv}: was made with another configuration ({what}); use another "
+                          "output folder or delete it")

@@ -8,6 +8,7 @@ import csv
 import json
 import multiprocessing
 import os
+import re
 import signal
 import stat
 import threading
@@ -68,7 +69,8 @@ def test_floats_are_written_exactly(tmp_path):
 def test_a_failing_replication_is_recorded_and_the_run_continues(tmp_path, jobs):
     rows = run_replications(toy, [1, 2, 3, 4], tmp_path / "runs.csv", METRICS, jobs=jobs,
                             progress=False)
-    assert list(rows["error"]) == ["", "", "ValueError: bad seed 3", ""]
+    assert list(rows["error"][[0, 1, 3]]) == ["", "", ""]
+    assert re.fullmatch(r"ValueError: bad seed 3 \(at test_runner\.py:\d+ in toy\)", rows["error"][2])
     assert rows.loc[2, METRICS].isna().all()
     assert rows.drop(index=2)[list(METRICS)].notna().all().all()
 
@@ -129,8 +131,10 @@ def test_resume_refuses_other_columns_or_config(tmp_path):
     out = tmp_path / "runs.csv"
     run_replications(toy, [0], out, METRICS, config={"mission": "a"}, progress=False)
     assert json.loads((tmp_path / "runs.json").read_text()) == {"mission": "a"}
-    with pytest.raises(RunnerError, match="another configuration"):
+    with pytest.raises(RunnerError, match=r"another configuration \(runs.json differs in mission\)"):
         load_finished(out, [0], METRICS, {"mission": "b"})
+    with pytest.raises(RunnerError, match="differs in mission, seed_base"):
+        load_finished(out, [0], METRICS, {"mission": "b", "seed_base": 1})
     with pytest.raises(RunnerError, match="columns"):
         load_finished(out, [0], ("J",), {"mission": "a"})
     assert sorted(load_finished(out, [0], METRICS, {"mission": "a"})) == [0]
