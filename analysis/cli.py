@@ -273,13 +273,13 @@ def _crh_args(parser: argparse.ArgumentParser) -> None:
     crh.add_argument("--sensed", choices=SENSED_MODES,
                      help="a newly sensed target triggers a decision (replan, default) or waits "
                      "for the next one due (wait)")
+    crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
+                     help="h_k: to the first multiple-immediate-target event (mit, default, "
+                     "(2.24)) or H_k itself (planning)")
     crh.add_argument("--policy-arg", dest="policy_arg", action="append", type=_policy_arg,
                      metavar="KEY=VALUE",
                      help="a further keyword argument of the policy's factory (repeatable; "
                      "VALUE is read as a TOML value, else as text), e.g. a plug-in's own option")
-    crh.add_argument("--action-horizon", dest="action_horizon", choices=ACTION_HORIZONS,
-                     help="h_k: to the first multiple-immediate-target event (mit, default, "
-                     "(2.24)) or H_k itself (planning)")
 
 
 # --- commands -----------------------------------------------------------------------------------
