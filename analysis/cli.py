@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("mission", type=_mission_file, metavar="MISSION.toml", help="mission file")
     opt.add_argument("--out", type=_out_folder, required=True, metavar="DIR", help="output folder")
     opt.add_argument("--family", choices=FAMILIES, required=True,
-                     help="trajectory family: ellipse (4.70), fourier (4.74), or ellipses: "
+                     help="trajectory family: ellipse (4.72), fourier (4.77), or ellipses: "
                      "E ellipses per agent in sequence through the base (Section 4.3)")
     opt.add_argument("--ellipses", type=_ellipses_count, metavar="E|auto",
                      help="ellipses per agent of --family ellipses (default 1); auto: the search "

@@ -182,7 +182,7 @@ def figure_3_5(out_dir: Path, quick: bool) -> ExperimentOutput:
     ratio, thesis_ratio = p32["J1"] / hull["J1"], 0.0859 / 0.0739
     body = f"""\
 Mission `examples/chapter3-case1.toml`: 1 agent, 7 targets evenly on a circle of radius {radius:g} in a
-10 x 10 space, sigma = 0.5, mu = 100, r = 0.2, T = 50, elliptical trajectories (4.70). Start: an
+10 x 10 space, sigma = 0.5, mu = 100, r = 0.2, T = 50, elliptical trajectories (4.72). Start: an
 ellipse around the circle that passes at least 1.2 from every target, so it excites no event.
 Gradient descent (4.38) with step {OPTIONS["step"]}, decay {OPTIONS["decay"]:g}, tolerance 0
 (stop when the best J has not improved in 10 iterations), {QUICK_ITERATIONS if quick else ITERATIONS} iterations at most; the reported run is the
@@ -219,7 +219,7 @@ def figure_3_6(out_dir: Path, quick: bool) -> ExperimentOutput:
     compared = "higher" if p32["J1"] > 0.1004 else "at or below it"
     body = f"""\
 Mission `examples/chapter3-case2.toml`: 2 agents, 7 targets drawn uniformly on [1, 9]^2 with a
-fixed seed, sigma = 0.5, mu = 10, r = 0.5, T = 50, elliptical trajectories (4.70). Start: one
+fixed seed, sigma = 0.5, mu = 10, r = 0.5, T = 50, elliptical trajectories (4.72). Start: one
 ellipse around the 3 top targets, one around the other 4, both at least 0.75 from every target,
 so no event is excited. Gradient descent (4.38) with step {OPTIONS["step"]}, decay
 {OPTIONS["decay"]:g}, tolerance 0, {QUICK_ITERATIONS if quick else ITERATIONS} iterations

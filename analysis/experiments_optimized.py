@@ -160,7 +160,7 @@ toward the centroid of each agent's targets; Fourier: frequency [1, 1], {harmoni
 The reported terms are those of the best evaluated iterate (`best_iteration`), on its own sample
 path; `J_start` is J of the start curves. `wall_time_s` is the optimization's wall time on this
 2-core machine shared with other jobs. The trajectories are ellipses and Fourier curves as in
-the thesis, but without the ellipse-through-base penalty (4.72)-(4.73) and with a single
+the thesis, but without the ellipse-through-base penalty (4.74)-(4.75) and with a single
 ellipse per agent (see docs/optimize.md). The thesis's values are in the `thesis_` columns.
 """
 
@@ -175,7 +175,7 @@ def _degenerate(table: pd.DataFrame) -> str:
             "base's range all the time, where the idling term J3 is 0 "
             "(I_j = log(1 + d_Bj^+ prod_i d_ij^+), d_Bj^+ = 0): J = q J1 + J4 ~ 0.25 is a local "
             "minimum of P4.2 under these normalizations. These rows are not a reproduction of "
-            "the thesis's trajectories; the thesis's through-base penalty (4.72)-(4.73) and "
+            "the thesis's trajectories; the thesis's through-base penalty (4.74)-(4.75) and "
             "multi-ellipse search are not implemented (docs/optimize.md).\n")
 
 

@@ -1,6 +1,6 @@
 """``table-4.3``: Case II (9 targets, 2 agents, T = 50) with optimized trajectories, two
 ellipses per agent (Section 4.3, J_e of (4.76) with the base penalty M_C sum C_j) and Fourier
-curves ((4.74), J_f), beside the thesis's Table 4.3 (Figures 4.7-4.8).
+curves ((4.77), J_f), beside the thesis's Table 4.3 (Figures 4.7-4.8).
 
 Both rows start from the built start curves of :func:`policies.optimize.starting_mission` (the
 example mission flies waypoint tours) and run the IPA gradient descent (4.38) through the

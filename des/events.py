@@ -11,7 +11,7 @@ class Event:
 
     ``target`` and ``agent`` are 0-based indexes (``None`` where they do not apply).
     ``exogenous`` is True when the event time does not depend on the controllable parameters
-    (an arrival), False when it does (an agent entering a range): IPA (3.18) needs the
+    (an arrival), False when it does (an agent entering a range): IPA (3.19) needs the
     distinction, since tau' = 0 for exogenous events.
     """
 

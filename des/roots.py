@@ -6,7 +6,7 @@ entry times of one straight leg into many disks):
 * :func:`disk_interval` solves a straight leg's distance guard ``|p + u t - w| = r`` in closed
   form (a quadratic), so even a chord 1e-4 long through a disk gives both crossings.
 * :func:`trig_roots` finds every real root of a trigonometric polynomial (a closed curve's
-  distance guard (4.70), (4.74) is one) from the companion matrix of its Laurent polynomial.
+  distance guard (4.72), (4.77) is one) from the companion matrix of its Laurent polynomial.
 * :func:`first_root` finds the first zero of a guard with a known bound on its second
   derivative by conservative advancement: from g(t) > 0 it steps by the largest h for which
   g(t) + g'(t) h - K h^2 / 2 > 0, a lower bound of g, so it can never step over a crossing;

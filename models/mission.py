@@ -448,7 +448,7 @@ def _motion(value: object, where: str, space: _Space) -> MotionSpec:
 
 
 def _ellipse(table: Mapping[str, Any], where: str, space: _Space) -> EllipseSpec:
-    """An ellipse (4.70) from its table: center, axes (positive, not numerically zero against
+    """An ellipse (4.72) from its table: center, axes (positive, not numerically zero against
     the space: at an axis' end the curve's speed |x_rho| is the other axis), orientation
     (default 0)."""
     axes = _positive_pair(_required(table, "axes", where), f"{where}.axes")
@@ -461,7 +461,7 @@ def _ellipse(table: Mapping[str, Any], where: str, space: _Space) -> EllipseSpec
 
 
 def _check_closes(frequency: Point, where: str) -> None:
-    """f_x / f_y must be p / q with small integers, else (4.74) is not a closed curve."""
+    """f_x / f_y must be p / q with small integers, else (4.77) is not a closed curve."""
     ratio = frequency[0] / frequency[1]
     nearest = Fraction(ratio).limit_denominator(FOURIER_MAX_RATIO_TERM)
     if (nearest.numerator > FOURIER_MAX_RATIO_TERM
@@ -526,16 +526,16 @@ def _agent(value: object, where: str, kind: str, space: _Space, base: BaseSpec |
         return AgentSpec(start if start is not None else motion.points[0], speed, motion,
                          deliver_rate)
     if isinstance(motion, (FourierSpec, EllipseSequenceSpec)):
-        # (4.75) anchors the curve's rho = 0 point, and an ellipse sequence starts and switches
+        # (4.78) anchors the curve's rho = 0 point, and an ellipse sequence starts and switches
         # (Section 4.3): at the base, or at the start (collection).
         anchor = base.position if kind == "harvesting" and base is not None else start
         if anchor is None:
             raise MissionError(f"{where}.start", f"is required for a {motion.kind} motion in a "
-                                                 "collection mission: it anchors the curve (4.75)")
+                                                 "collection mission: it anchors the curve (4.78)")
         origin, origin_name = anchor, f"the base, where the {motion.kind} motion is anchored"
     else:
         x0, y0 = curve_shape(motion, (0.0, 0.0)).point(0.0)
-        origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.70)"
+        origin, origin_name = (float(x0), float(y0)), "(A + a cos phi, B + a sin phi) by (4.72)"
     extent = _check_curve_inside(motion, origin, f"{where}.motion", space)
     laps = horizon * speed / (2.0 * extent) if extent > 0.0 else 0.0
     if laps > MAX_LOOP_LEGS:

@@ -344,7 +344,7 @@ class CurveShape(ABC):
 
 
 class Ellipse(CurveShape):
-    """(4.70): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
+    """(4.72): x = A + a cos(rho) cos(phi) - b sin(rho) sin(phi), y = B + a cos(rho) sin(phi)
     + b sin(rho) cos(phi); rho is the eccentric anomaly."""
 
     degree = 1
@@ -417,7 +417,7 @@ class Ellipse(CurveShape):
 
         w in the ellipse's frame is (u1, u2) = R^T (w - center); scaled to the unit circle,
         (c, s) = (u1 / a, u2 / b) and rho_w = atan2(s, c). x(rho_w) = w exactly when w is on
-        the ellipse (C = 0 in (4.73)), and near it otherwise; rho_w is smooth in Theta, unlike
+        the ellipse (C = 0 in (4.75)), and near it otherwise; rho_w is smooth in Theta, unlike
         the nearest point. At the centre (undefined) it is 0 with zero gradient.
         """
         dx, dy = np.asarray(w, float) - self.center
@@ -432,10 +432,10 @@ class Ellipse(CurveShape):
         return float(np.mod(np.arctan2(s, c), 2.0 * np.pi)), (c * ds - s * dc) / n
 
     def base_constraint(self, w: np.ndarray) -> tuple[float, np.ndarray]:
-        """C_j(Theta_j) of (4.73) for the base w, and its gradient (A.34)-(A.41).
+        """C_j(Theta_j) of (4.75) for the base w, and its gradient (A.34)-(A.41).
 
         C = g^2 with g = 1 - f1 cos^2 phi - f2 sin^2 phi - f3 sin 2 phi = 1 - (u1/a)^2 - (u2/b)^2
-        (w in the ellipse's frame), zero iff w lies on the ellipse (4.72). The thesis's (A.34)
+        (w in the ellipse's frame), zero iff w lies on the ellipse (4.74). The thesis's (A.34)
         prints the factor 2 C_j; the chain rule gives 2 g (= 2 sqrt(C_j) with sign), used here.
         """
         dx, dy = np.asarray(w, float) - self.center
@@ -456,8 +456,8 @@ class Ellipse(CurveShape):
 
 
 class FourierCurve(CurveShape):
-    """(4.74): x = a0 + sum_n a_n sin(2 pi n f_x rho + phase_x_n), same for y with b_n, f_y,
-    with a0, b0 from the anchor constraint (4.75) so that x(0) is the anchor (the base)."""
+    """(4.77): x = a0 + sum_n a_n sin(2 pi n f_x rho + phase_x_n), same for y with b_n, f_y,
+    with a0, b0 from the anchor constraint (4.78) so that x(0) is the anchor (the base)."""
 
     def __init__(self, frequency, a, b, phase_x, phase_y, anchor) -> None:
         self.fx, self.fy = float(frequency[0]), float(frequency[1])
@@ -467,7 +467,7 @@ class FourierCurve(CurveShape):
         self.phx, self.phy = np.asarray(phase_x, float), np.asarray(phase_y, float)
         self.nx = np.arange(1, self.a.size + 1)
         self.ny = np.arange(1, self.b.size + 1)
-        self.a0 = anchor[0] - float(self.a @ np.sin(self.phx))  # (4.75)
+        self.a0 = anchor[0] - float(self.a @ np.sin(self.phx))  # (4.78)
         self.b0 = anchor[1] - float(self.b @ np.sin(self.phy))
         self.period = self.p / self.fx  # common period of both coordinates in rho
         self.degree = int(max(self.a.size * self.p, self.b.size * self.q))
@@ -495,8 +495,8 @@ class FourierCurve(CurveShape):
 
     @property
     def parameters(self) -> tuple[str, ...]:
-        """Theta_j of (4.76) without the frequencies (held fixed: they set the curve's closure)
-        and without a_0, b_0 (fixed by the anchor (4.75))."""
+        """Theta_j of (4.79) without the frequencies (held fixed: they set the curve's closure)
+        and without a_0, b_0 (fixed by the anchor (4.78))."""
         return (
             tuple(f"a[{n}]" for n in range(self.a.size)) + tuple(f"b[{n}]" for n in range(self.b.size))
             + tuple(f"phase_x[{n}]" for n in range(self.a.size)) + tuple(f"phase_y[{n}]" for n in range(self.b.size))
@@ -515,7 +515,7 @@ class FourierCurve(CurveShape):
             kx, ky = 2 * np.pi * self.nx * self.fx, 2 * np.pi * self.ny * self.fy
             out[..., 0, :na], out[..., 0, na + nb:2 * na + nb] = kx * cx, -(self.a * kx) * sx
             out[..., 1, na:na + nb], out[..., 1, 2 * na + nb:] = ky * cy, -(self.b * ky) * sy
-        else:  # d/dTheta of a_0 + sum a_n sin(...), with a_0 from (4.75)
+        else:  # d/dTheta of a_0 + sum a_n sin(...), with a_0 from (4.78)
             out[..., 0, :na], out[..., 0, na + nb:2 * na + nb] = sx - np.sin(self.phx), self.a * (cx - np.cos(self.phx))
             out[..., 1, na:na + nb], out[..., 1, 2 * na + nb:] = sy - np.sin(self.phy), self.b * (cy - np.cos(self.phy))
         return out
@@ -545,7 +545,7 @@ class FourierCurve(CurveShape):
         ax, ay = self._args(rho)
         sx, cx, sy, cy = np.sin(ax), np.cos(ax), np.sin(ay), np.cos(ay)
         Gx, Gy = G[:, 0], G[:, 1]
-        gx, gy = Gx.sum(), Gy.sum()  # the anchor's a_0, b_0 (4.75) move with the phases' sines
+        gx, gy = Gx.sum(), Gy.sum()  # the anchor's a_0, b_0 (4.78) move with the phases' sines
         return self._tangent_from(cx, cy), np.concatenate((
             Gx @ sx - gx * np.sin(self.phx), Gy @ sy - gy * np.sin(self.phy),
             self.a * (Gx @ cx - gx * np.cos(self.phx)), self.b * (Gy @ cy - gy * np.cos(self.phy))))
@@ -561,7 +561,7 @@ def _hermite_start(s, S0, S1, e0, e1, v0, v1):
 
 
 class CurveMotion(Motion):
-    """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.71), (4.77)).
+    """A closed curve travelled at constant speed from rho = 0 (rho-dot of (4.73), (4.80)).
 
     Time along the curve is arc length over speed. The arc length S(rho) and its gradient
     dS/dTheta are :class:`des.quadrature.CellTable` s over short cells (1/256 of a lap per
@@ -610,7 +610,7 @@ class CurveMotion(Motion):
     def dposition(self, t: np.ndarray, exact: bool = True) -> np.ndarray:
         """ds_j(t)/dTheta_j, shape (n, 2, P).
 
-        The phase solves rho-dot = v / |x_rho| (4.71), (4.77), i.e. v t = lap * L(Theta) +
+        The phase solves rho-dot = v / |x_rho| (4.73), (4.80), i.e. v t = lap * L(Theta) +
         S(rho; Theta) with S the arc length, so drho/dTheta = -(lap dL/dTheta + dS/dTheta) /
         |x_rho| and ds/dTheta = dx/dTheta + x_rho drho/dTheta. ``exact=False`` is the thesis's
         (A.31): rho held fixed, ds/dTheta = dx/dTheta.
@@ -772,9 +772,9 @@ OUT, LAP, BACK = 0, 1, 2
 
 class EllipseSequenceMotion(Motion):
     """E_j ellipses flown in sequence (Section 4.3, Theta_j = [Theta_j^1, ..., Theta_j^E]), each
-    once around at constant speed (4.71), switching at the base; the sequence repeats until T.
+    once around at constant speed (4.73), switching at the base; the sequence repeats until T.
 
-    The penalty (4.72)-(4.73) makes an ellipse pass through the base only approximately, so
+    The penalty (4.74)-(4.75) makes an ellipse pass through the base only approximately, so
     ellipse kappa is entered at its point p_kappa facing the base (:meth:`Ellipse.entry_anomaly`,
     exactly the base when C = 0): the agent flies base -> p_kappa (a straight leg), one lap of
     ellipse kappa from p_kappa back to p_kappa, then p_kappa -> base, and on to ellipse
@@ -955,7 +955,7 @@ class EllipseSequenceMotion(Motion):
 
 def curve_shape(spec: EllipseSpec | FourierSpec, anchor: Point) -> CurveShape:
     """The closed curve a motion spec describes; ``anchor`` is the rho = 0 point of a Fourier
-    curve (4.75) (the base for harvesting, the agent's start for collection)."""
+    curve (4.78) (the base for harvesting, the agent's start for collection)."""
     if isinstance(spec, EllipseSpec):
         return Ellipse(spec.center, spec.axes, spec.orientation)
     return FourierCurve(spec.frequency, spec.a, spec.b, spec.phase_x, spec.phase_y, anchor)

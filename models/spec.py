@@ -15,7 +15,7 @@ Point = tuple[float, float]
 FOURIER_MAX_RATIO_TERM = 12
 """A Fourier curve closes only if f_x / f_y = p / q with integers p, q <= this bound."""
 MAX_HARMONICS = 50
-"""Harmonics of a Fourier curve (4.74) at most: the lap tables grow with them (50 take 1.3 GB
+"""Harmonics of a Fourier curve (4.77) at most: the lap tables grow with them (50 take 1.3 GB
 and 6.5 s an iteration on Case I)."""
 MAX_SEQUENCE_ELLIPSES = 50
 """Ellipses of one agent's sequence (Section 4.3) at most: each adds its lap tables."""
@@ -64,8 +64,8 @@ class WaypointsSpec:
 
 @dataclass(frozen=True)
 class EllipseSpec:
-    """Ellipse (4.70): center [A, B], axes [a, b], orientation phi; travelled at constant speed
-    (4.71) from eccentric anomaly rho = 0."""
+    """Ellipse (4.72): center [A, B], axes [a, b], orientation phi; travelled at constant speed
+    (4.73) from eccentric anomaly rho = 0."""
 
     center: Point
     axes: Point
@@ -75,8 +75,8 @@ class EllipseSpec:
 
 @dataclass(frozen=True)
 class FourierSpec:
-    """Fourier closed curve (4.74) with base frequencies [f_x, f_y], amplitudes a_n, b_n and
-    phases; the constant terms a_0, b_0 come from the anchor constraint (4.75)."""
+    """Fourier closed curve (4.77) with base frequencies [f_x, f_y], amplitudes a_n, b_n and
+    phases; the constant terms a_0, b_0 come from the anchor constraint (4.78)."""
 
     frequency: Point
     a: tuple[float, ...]
@@ -88,9 +88,9 @@ class FourierSpec:
 
 @dataclass(frozen=True)
 class EllipseSequenceSpec:
-    """E_j ellipses (4.70) flown in sequence, each once around, switching at the base
+    """E_j ellipses (4.72) flown in sequence, each once around, switching at the base
     (Section 4.3, Theta_j = [Theta_j^1, ..., Theta_j^E]); ``multiplier`` is M_C of the penalty
-    M_C sum_kappa C(Theta_j^kappa) (4.72)-(4.73) added to J (4.76)."""
+    M_C sum_kappa C(Theta_j^kappa) (4.74)-(4.75) added to J (4.76)."""
 
     ellipses: tuple[EllipseSpec, ...]
     multiplier: float = 1.0

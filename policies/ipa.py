@@ -2,16 +2,16 @@
 
 :class:`IPAEstimator` only listens. Along one sample path it keeps the state derivatives
 X'_i, Z'_ij, Y'_i with respect to the curve parameters Theta (every agent flying an ellipse
-(4.70) or a Fourier curve (4.74) contributes its Theta_j), and accumulates the gradient of J,
+(4.72) or a Fourier curve (4.77) contributes its Theta_j), and accumulates the gradient of J,
 so one run yields J and dJ/dTheta together.
 
 Between events no flow depends on the state itself, so by (3.15) the derivatives integrate the
 parameter sensitivity of the flows: while agent c collects from target i,
 d/dt X'_i = -mu d p_ic / dTheta = (mu / r) grad d_ic . s'_c, and Z'_ic the opposite; while
 agent j delivers, Z'_ij and Y'_i move by (beta / r_B) grad d_Bj . s'_j. At an event every
-state jumps by (3.16), x'(tau+) = x'(tau-) + [f(tau-) - f(tau+)] tau', with tau' from (3.18)
+state jumps by (3.16), x'(tau+) = x'(tau-) + [f(tau-) - f(tau+)] tau', with tau' from (3.19)
 for the event's guard: distance guards d - r for `delta`/`base` events, X_i for `xi0` (4.40),
-Z_ij for `zeta0` (4.60), mu p - sigma for an endogenous `xi+`, and 0 for exogenous events.
+Z_ij for `zeta0` (4.55), mu p - sigma for an endogenous `xi+`, and 0 for exogenous events.
 This reproduces Propositions 4.1-4.3 (e.g. X'_i(tau+) = 0 at `xi0`, and at `delta+` with a
 hand-over X'_i jumps by mu_il p_il tau').
 
@@ -183,7 +183,7 @@ class PathGradient(ABC):
     def _queue_rate(self, event: Event, mode: Mode, positions: np.ndarray | None = None) -> float:
         """The time derivative of an emptying queue's guard under ``mode`` (the one before the
         event): X_i' = sigma_i - what leaves it at `xi0` (4.40), Z_ij' = what target i and agent
-        j move at `zeta0` (4.60)."""
+        j move at `zeta0` (4.55)."""
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.kind == "xi0":
             return s.sigma(i, t) + s.flows(t, mode, np.array([i]), np.empty(0, int), positions)[0][i]
@@ -200,12 +200,12 @@ class PathGradient(ABC):
                 continue
             gj = g[sl].tolist()
             names = self.system.motions[j].parameters
-            if names[0] == "A":  # ellipse (4.70)
+            if names[0] == "A":  # ellipse (4.72)
                 out.append({"center": gj[0:2], "axes": gj[2:4], "orientation": gj[4]})
             elif names[0].startswith("ellipses["):  # a sequence of ellipses, 5 entries each
                 out.append({"ellipses": [{"center": gj[k:k + 2], "axes": gj[k + 2:k + 4], "orientation": gj[k + 4]}
                                          for k in range(0, len(gj), 5)]})
-            else:  # Fourier (4.74): a, b, phase_x, phase_y
+            else:  # Fourier (4.77): a, b, phase_x, phase_y
                 na = sum(1 for name in names if name.startswith("a["))
                 nb = sum(1 for name in names if name.startswith("b["))
                 out.append({
@@ -375,7 +375,7 @@ class IPAEstimator(PathGradient):
         self._last = (t, tau)
 
     def _tau_prime(self, event: Event) -> np.ndarray:
-        """d tau_k / dTheta by (3.18) for the event's guard."""
+        """d tau_k / dTheta by (3.19) for the event's guard."""
         s, t, i, j = self.system, event.time, event.target, event.agent
         if event.exogenous or self.P == 0:
             return np.zeros(self.P)
@@ -384,7 +384,7 @@ class IPAEstimator(PathGradient):
             return -d_theta / d_t
         if event.kind == "xi0":  # guard X_i (4.40)
             return -self.dX[i] / self._queue_rate(event, self.mode)
-        if event.kind == "zeta0":  # guard Z_ij (4.60)
+        if event.kind == "zeta0":  # guard Z_ij (4.55)
             return -self.dZ[i, j] / self._queue_rate(event, self.mode)
         if event.kind == "xi+":
             if t == self._last[0]:  # induced by the event just before it (a hand-over)
@@ -400,7 +400,7 @@ class IPAEstimator(PathGradient):
         raise ValueError(f"unknown event kind {event.kind!r}")
 
     def _distance_rates(self, j: int, w: np.ndarray, t: float) -> tuple[np.ndarray, float]:
-        """d|s_j - w|/dTheta (P,) and d|s_j - w|/dt at time t: what the guards of (3.18) need."""
+        """d|s_j - w|/dTheta (P,) and d|s_j - w|/dt at time t: what the guards of (3.19) need."""
         motion, at = self.system.motions[j], np.array([t])  # one array: the phase is solved once
         unit, d_t = _direction_at(motion.position(at)[0], motion.velocity(at)[0], w)
         return unit @ self.ds(j, at)[0], d_t

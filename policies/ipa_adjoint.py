@@ -3,8 +3,8 @@ does not grow with the number of parameters.
 
 :class:`policies.ipa.IPAEstimator` carries X', Z', Y' forward, P columns each, and so forms
 ds/dTheta (n, 2, P) at every node of every mode. Yet everything it does is linear in ds/dTheta:
-the flows' increments integrate grad d . s' (4.39); the event-time derivatives tau' of (3.18)
-are ratios with ds/dTheta at the event or with the state derivatives themselves (4.40), (4.60);
+the flows' increments integrate grad d . s' (4.39); the event-time derivatives tau' of (3.19)
+are ratios with ds/dTheta at the event or with the state derivatives themselves (4.40), (4.55);
 the jumps (3.16) and the resets of Propositions 4.1-4.3 are linear maps of the state
 derivatives. So dJ/dTheta = sum_j sum_n G_jn . ds_j/dTheta(t_n) for weights G that do not
 depend on Theta's layout, and they follow from one backward sweep over the run with the

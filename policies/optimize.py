@@ -31,7 +31,7 @@ common random numbers for nothing); with deterministic inflow every iteration us
 ``base_seed``.
 
 The family ``ellipses`` flies E_j ellipses per agent in sequence (Section 4.3) with the
-penalty M_C C_j (4.72)-(4.73) in J (its gradient comes with the IPA gradient);
+penalty M_C C_j (4.74)-(4.75) in J (its gradient comes with the IPA gradient);
 :func:`search_ellipses` is the search over E_j of Section 4.3, per agent: give each agent one
 more ellipse in turn, keep it when J improves, stop once E_j + 1 is no better than E_j for
 every agent. See ``docs/optimize.md``.
@@ -398,7 +398,7 @@ def _loop(mission: MissionSpec, anchor: np.ndarray, targets: list[int],
 def _curve(family: str, anchor: np.ndarray, u: np.ndarray, a: float, b: float,
            harmonics: int, small: float) -> EllipseSpec | FourierSpec:
     """An ellipse centred at anchor + a u with its a axis along u, starting (rho = 0) at the
-    anchor; or that ellipse written as the first harmonic of (4.74)."""
+    anchor; or that ellipse written as the first harmonic of (4.77)."""
     center = anchor + a * u
     if family == "ellipse":
         phi = math.atan2(-u[1], -u[0])  # rho = 0 point: center + a (cos phi, sin phi) = anchor

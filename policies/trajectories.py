@@ -1,11 +1,11 @@
 """Parametric trajectory families and their parameter vectors Theta (Section 4.2.1).
 
 A mission's agents that fly closed curves carry Theta = [Theta_1, ..., Theta_N]: an ellipse
-(4.70) has Theta_j = [A, B, a, b, phi]; a sequence of E_j ellipses (Section 4.3) has
+(4.72) has Theta_j = [A, B, a, b, phi]; a sequence of E_j ellipses (Section 4.3) has
 Theta_j = [Theta_j^1, ..., Theta_j^E], five entries per ellipse in flight order; a Fourier
-curve (4.74) has Theta_j = [a_1..a_Gx, b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies
+curve (4.77) has Theta_j = [a_1..a_Gx, b_1..b_Gy, phase_x_1.., phase_y_1..], its frequencies
 held fixed (their ratio decides whether the curve closes) and a_0, b_0 fixed by the base
-(4.75). Agents on waypoints carry none.
+(4.78). Agents on waypoints carry none.
 The layout is the one the IPA estimators (:class:`policies.ipa.PathGradient`) use for their gradient.
 """
 
@@ -60,7 +60,7 @@ def with_agent_theta(agent: AgentSpec, theta: np.ndarray) -> AgentSpec:
 
 
 def _ellipse(theta: list[float]) -> EllipseSpec:
-    """The ellipse (4.70) of Theta = [A, B, a, b, phi]."""
+    """The ellipse (4.72) of Theta = [A, B, a, b, phi]."""
     return EllipseSpec((theta[0], theta[1]), (theta[2], theta[3]), theta[4])
 
 

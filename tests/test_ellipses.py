@@ -1,4 +1,4 @@
-"""Sequences of E_j ellipses through the base (thesis Section 4.3, (4.70)-(4.73), (4.76)):
+"""Sequences of E_j ellipses through the base (thesis Section 4.3, (4.72)-(4.76)):
 the mission format, the motion (positions, crossings, ds/dTheta), the penalty M_C C_j and its
 gradient (A.34)-(A.41), the IPA gradient against finite differences, the optimizer's search
 over E_j and ``edmas optimize --family ellipses``.

@@ -230,7 +230,7 @@ def random_missions(draw):
                                  "orientation": math.atan2(*(tw - base)[::-1]) + draw(st.floats(-0.3, 0.3))})
             agent["motion"] = {"kind": "ellipses", "ellipses": ellipses}
             agent["start"] = base.tolist()
-        elif pick == 2 and draw(st.booleans()):  # a Fourier curve (4.74) through the base (4.75)
+        elif pick == 2 and draw(st.booleans()):  # a Fourier curve (4.77) through the base (4.78)
             n_x, n_y = draw(st.integers(1, 2)), draw(st.integers(1, 2))
             agent["motion"] = {"kind": "fourier", "frequency": draw(st.sampled_from([[1, 1], [1, 2], [2, 1]])),
                                "a": draw(st.lists(st.floats(0.2, 3.0), min_size=n_x, max_size=n_x)),

@@ -123,10 +123,10 @@ def test_valid_mission_is_parsed_with_defaults_and_floats(tmp_path: Path) -> Non
     # waypoints: start defaults to the first point; speed and deliver_rate as given
     assert waypoint.start == (5.0, 1.0) and waypoint.speed == 2.0
     assert waypoint.motion == WaypointsSpec(((5.0, 1.0), (2.0, 8.0)), loop=True)
-    # ellipse: start defaults to rho = 0, (A + a cos phi, B + a sin phi) by (4.70)
+    # ellipse: start defaults to rho = 0, (A + a cos phi, B + a sin phi) by (4.72)
     assert ellipse.speed == 1.0
     assert ellipse.start == pytest.approx((5.0, 9.0), abs=1e-12)
-    # harvesting fourier: anchored at the base by (4.75), so it starts there
+    # harvesting fourier: anchored at the base by (4.78), so it starts there
     assert fourier.start == spec.base.position == (5.0, 1.0)
     assert fourier.deliver_rate == 500.0
 
@@ -286,7 +286,7 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
                            "orientation": ellipse.orientation}
         if draw(st.booleans()):
             (A, B), a, phi = ellipse.center, axes[0], ellipse.orientation
-            agent["start"] = [A + a * math.cos(phi), B + a * math.sin(phi)]  # (4.70) at rho = 0
+            agent["start"] = [A + a * math.cos(phi), B + a * math.sin(phi)]  # (4.72) at rho = 0
     else:
         scale = draw(st.floats(0.05, 5.0))
         nx, ny = draw(st.integers(1, 3)), draw(st.integers(1, 3))
@@ -302,7 +302,7 @@ def agents(draw: st.DrawFn, kind: str, at: Any, size: float,
         amplitudes = agent["motion"]["a"] + agent["motion"]["b"]
         assume(max(map(abs, amplitudes)) >= 1e-7 * size)  # the larger side is <= 100 size: 1e-9 of it
         if kind == "collection":
-            agent["start"] = at(draw(middle), draw(middle))  # the anchor (4.75)
+            agent["start"] = at(draw(middle), draw(middle))  # the anchor (4.78)
         elif draw(st.booleans()):
             agent["start"] = base_position
     return agent
