@@ -10,3 +10,14 @@ Modules:
 
 Imports go one way: ``analysis -> policies -> models -> des``.
 """
+
+from importlib import metadata
+
+
+def edmas_version() -> str:
+    """The installed distribution's version, or a marker when running from an uninstalled tree
+    (here, so that the CLI's parser gets it without importing pandas and matplotlib)."""
+    try:
+        return metadata.version("edmas")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"

@@ -34,6 +34,8 @@ from models.spec import MAX_HARMONICS, MAX_SEQUENCE_ELLIPSES
 
 METRICS = ("J", "J1", "J2", "J3", "J4", "Jf")
 """The objective terms recorded per replication by ``edmas run``."""
+MAX_REPLICATIONS = 10**6
+"""``edmas run --replications`` at most: the seeds and rows of a batch are held in memory."""
 MRCP_METRICS = ("total_reward", "mission_time", "collected", "targets", "replans")
 """What ``edmas run`` records per replication of an MRCP mission (summary.json's names)."""
 
@@ -95,11 +97,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``edmas`` command line ``argv`` (default ``sys.argv[1:]``); return the exit status:
     0 success, 1 some replications failed (``run``), 2 bad input, 128 + N stopped by signal N
     (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
-    parser = build_parser()
     args = None
     try:
         with _signals_raise():
-            args = parser.parse_args(argv)
+            args = build_parser().parse_args(argv)
             return args.handler(args)
     except UsageError as exc:
         print(f"edmas: error: {_one_line(str(exc))}", file=sys.stderr)
@@ -139,7 +140,7 @@ def _signals_raise() -> Iterator[None]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edmas`` and its subcommands."""
-    from analysis.report import edmas_version
+    from analysis import edmas_version
 
     parser = _Parser(prog="edmas", allow_abbrev=False,
                      description="Event-driven simulation of multi-agent missions.")
@@ -167,8 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Run replications k = 0..N-1 with seed BASE + k and "
                               "write one row per replication to --out/runs.csv (resumable).")
     _mission_args(run)
-    run.add_argument("--replications", type=_positive_int, required=True, metavar="N",
-                     help="number of replications")
+    run.add_argument("--replications", required=True, metavar="N",
+                     type=_bounded(int, lambda n: 1 <= n <= MAX_REPLICATIONS,
+                                   f"an integer in 1..{MAX_REPLICATIONS}"),
+                     help=f"number of replications, at most {MAX_REPLICATIONS}")
     run.add_argument("--jobs", type=_positive_int, metavar="K",
                      help="local worker processes; 1 runs serially (default: number of CPUs)")
     run.add_argument("--scheduler", metavar="ADDRESS",
@@ -342,25 +345,47 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
         _check_period(args.period, mission)
     from policies import make_policy, policy_names
 
+    if args.policy == "":
+        raise UsageError("--policy: must not be empty (default: crh)")
     name = args.policy or "crh"
     known = policy_names()  # imports nothing: a broken plug-in fails only when named
     if name not in known:
         raise UsageError(f"--policy: unknown policy {name!r}; known: {', '.join(known)}")
     params = {key: getattr(args, key) for key in CRH_OPTIONS[1:] if getattr(args, key) is not None}
     for key, value in args.policy_arg or ():
-        if key in params or key in CRH_OPTIONS:
+        if key in CRH_OPTIONS:
             raise UsageError(f"--policy-arg: {key} has its own flag --{_flag(key)}")
+        if key in params:
+            raise UsageError(f"--policy-arg: {key} given twice")
         params[key] = value
     try:
         policy = make_policy(name, **params)
     except ValueError as exc:  # "lookahead: does not apply to the original CRH", a broken plug-in
-        field, _, problem = str(exc).partition(":")
-        raise UsageError(f"--{_flag(field)}:{problem}") from None
+        raise UsageError(_policy_problem(name, exc)) from None
     except TypeError as exc:  # a plug-in's factory that does not take an option
         given = ", ".join(f"--{_flag(key)}" if key in CRH_OPTIONS else f"--policy-arg {key}"
                           for key in params) or "none"
         raise UsageError(f"--policy {name}: {exc} (options given: {given})") from None
+    except Exception as exc:  # noqa: BLE001 -- a plug-in's factory failing in its own way
+        raise UsageError(f"--policy {name}: its factory failed: {_failure(exc)}") from None
     return name, params, policy
+
+
+def _policy_problem(name: str, exc: ValueError) -> str:
+    """A policy's ``field: problem`` as the flag that set the field: ``--lookahead``, ``--policy-arg
+    KEY`` for the others, ``--policy`` for its name; else the policy's own words."""
+    field, colon, problem = str(exc).partition(":")
+    if colon and field in CRH_OPTIONS:
+        return f"--{_flag(field)}:{problem}"
+    if colon and field.isidentifier():
+        return f"--policy-arg {field}:{problem}"
+    return f"--policy {name}: {exc}"
+
+
+def _failure(exc: BaseException) -> str:
+    from analysis.runner import describe_failure
+
+    return describe_failure(exc)
 
 
 def _no_crh_options(args: argparse.Namespace) -> None:
@@ -383,7 +408,12 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     from models.mrcp import run_mrcp
 
     with _staged(args.out) as tmp:
-        result = run_mrcp(mission, policy, seed=seed)
+        try:
+            result = run_mrcp(mission, policy, seed=seed)
+        except SimulationError:
+            raise
+        except Exception as exc:  # noqa: BLE001 -- a policy that fails mid-run, a plug-in's own
+            raise UsageError(f"--policy {name}: the run failed: {_failure(exc)}") from None
         summary = {**result.summary, "policy": name, "params": params}
         write_frame_csv(result.events, tmp / "events.csv")
         write_json(summary, tmp / "summary.json")
@@ -807,7 +837,23 @@ def _policy_arg(text: str) -> tuple[str, Any]:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value
-    return key, value if isinstance(parsed, (datetime.date, datetime.time)) else parsed
+    if isinstance(parsed, (datetime.date, datetime.time)):
+        return key, value
+    if not _all_finite(parsed):
+        raise argparse.ArgumentTypeError(f"{key}: numbers must be finite (the records are JSON), "
+                                         f"got {value!r}")
+    return key, parsed
+
+
+def _all_finite(value: Any) -> bool:
+    """No inf or nan anywhere in a TOML value (its lists and tables included)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, list):
+        return all(map(_all_finite, value))
+    if isinstance(value, dict):
+        return all(map(_all_finite, value.values()))
+    return True
 
 
 def _ellipses_count(text: str) -> int | str:

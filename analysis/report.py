@@ -11,25 +11,17 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
+from analysis import edmas_version
 from analysis.plots import plot_queues, plot_trajectories
 
 if TYPE_CHECKING:
     from analysis.experiments import Experiment, ExperimentOutput
-
-
-def edmas_version() -> str:
-    """The installed distribution's version, or a marker when running from an uninstalled tree."""
-    try:
-        return metadata.version("edmas")
-    except metadata.PackageNotFoundError:
-        return "unknown (not installed)"
 
 
 def write_simulation(result: Any, out_dir: Path) -> None:

@@ -247,18 +247,23 @@ def _timed_call(fn: ReplicationFn, seed: int) -> tuple[Mapping[str, float] | Non
     try:
         values, error = fn(seed), ""
     except Exception as exc:  # noqa: BLE001 -- one failed replication must not stop the batch
-        values, error = None, _describe(exc) + _raised_at(exc)
+        values, error = None, describe_failure(exc)
     return values, time.perf_counter() - start, error
 
 
-def _raised_at(exc: BaseException) -> str:
-    """`` (at FILE:LINE in FUNCTION)``: where ``exc`` was raised, the innermost frame of its
-    traceback, so that an error row points at the failing code ("" without a traceback)."""
+def describe_failure(exc: BaseException) -> str:
+    """``Type: message (at FILE:LINE in FUNCTION)`` on one line: the error and the innermost
+    frame of its traceback, so that an error row points at the failing code. SimPy re-raises
+    an error of a process as a copy whose ``__cause__`` is the original: the original's frame
+    is the one named."""
+    while (exc.__cause__ is not None and type(exc.__cause__) is type(exc)
+           and exc.__cause__.args == exc.args):
+        exc = exc.__cause__
     frames = traceback.extract_tb(exc.__traceback__)
     if not frames:
-        return ""
+        return _describe(exc)
     last = frames[-1]
-    return f" (at {Path(last.filename).name}:{last.lineno} in {last.name})"
+    return f"{_describe(exc)} (at {Path(last.filename).name}:{last.lineno} in {last.name})"
 
 
 def _run_parallel(

@@ -50,7 +50,7 @@ def register_policy(name: str, factory: Callable[..., Any]) -> None:
     POLICIES[name] = factory
 
 
-def make_policy(name: str, **params: Any) -> Any:
+def make_policy(name: str, /, **params: Any) -> Any:
     """A new policy ``name`` with the given parameters. An unknown name is an
     :class:`UnknownPolicyError`; a plug-in that cannot be imported, a ``ValueError``."""
     if name not in POLICIES:

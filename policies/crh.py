@@ -40,7 +40,7 @@ from models.mrcp_spec import discount
 from policies.crh_terms import (
     active_targets,
     arc_targets,
-    check_neighbour_count,
+    check_integer,
     distances,
     multiple_immediate_target_time,
     partition,
@@ -58,6 +58,9 @@ HEADING_SETS = ("active", "all")
 SENSED_MODES = ("replan", "wait")
 ACTION_HORIZONS = ("mit", "planning")
 ACTIVE_SETS = {"lemma": active_targets, "exact": arc_targets}
+MAX_JOINT_CONTROLS = 100_000
+"""V_k (2.34) at most, per tree node: it is the product of the agents' heading sets, so with
+``headings = "all"`` (every open target) 8 agents and 11 targets already make 2e8 tuples."""
 
 
 def check_replan(replan: str, period: float | None) -> None:
@@ -116,7 +119,8 @@ class CrhParams:
             raise ValueError(f"gamma: must be in [0, 1], got {self.gamma}")
         if not 0.0 <= self.delta < 0.5:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
-        check_neighbour_count(self.b)
+        check_integer("b", self.b, 2)  # b = 1: delta (2.10) is 1 and p (2.11) 0 for every agent
+        check_integer("neighbours", self.neighbours, 1)
         check_replan(self.replan, self.period)
         if self.refine not in REFINERS:
             raise ValueError(f"refine: must be one of {tuple(REFINERS)}, got {self.refine!r}")
@@ -276,6 +280,11 @@ class Planner:
                          for j in self.working]
         if any(a.size == 0 for a in per_agent):  # only by rounding: the circle always has one
             raise RuntimeError(f"CRH: an agent has no active target at H_k = {H!r}")
+        count = math.prod(a.size for a in per_agent)
+        if count > MAX_JOINT_CONTROLS:
+            raise ValueError(f"headings: {count} joint headings of {len(per_agent)} agents, more "
+                             f"than {MAX_JOINT_CONTROLS} (V_k (2.34) grows as a power of the "
+                             f"agents); use fewer agents, or headings 'active'")
         joint = list(itertools.product(*per_agent))
         distinct = [c for c in joint if len(set(c)) == len(c)]
         return distinct or joint

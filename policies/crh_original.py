@@ -32,7 +32,7 @@ from des.kernel import Simulation
 from models.mrcp import MrcpSystem, MrcpView
 from models.mrcp_spec import discount
 from policies.crh import SENSED_MODES, Crh, check_replan
-from policies.crh_terms import (check_neighbour_count, distances, planning_horizon,
+from policies.crh_terms import (check_integer, distances, planning_horizon,
                                 relative_proximity)
 
 THRESHOLD_FRACTION = 0.01
@@ -62,13 +62,13 @@ class OriginalParams:
     def __post_init__(self) -> None:
         if not 0.0 <= self.delta < 0.5:
             raise ValueError(f"delta: must be in [0, 0.5), got {self.delta}")
-        check_neighbour_count(self.b)
-        if self.threshold is not None and not self.threshold >= 0.0:
-            raise ValueError(f"threshold: must be >= 0, got {self.threshold}")
-        if self.grid < 1 or self.polish < 1:
-            raise ValueError(f"grid, polish: must be >= 1, got {self.grid}, {self.polish}")
-        if not self.tol > 0.0:
-            raise ValueError(f"tol: must be > 0, got {self.tol}")
+        check_integer("b", self.b, 2)  # b = 1: delta (2.10) is 1 and p (2.11) 0 for every agent
+        if self.threshold is not None and not 0.0 <= self.threshold < math.inf:
+            raise ValueError(f"threshold: must be finite and >= 0, got {self.threshold}")
+        check_integer("grid", self.grid, 1)
+        check_integer("polish", self.polish, 1)
+        if not 0.0 < self.tol < math.inf:
+            raise ValueError(f"tol: must be finite and > 0, got {self.tol}")
         check_replan(self.replan, self.period)
         if self.sensed not in SENSED_MODES:
             raise ValueError(f"sensed: must be one of {SENSED_MODES}, got {self.sensed!r}")
@@ -239,8 +239,12 @@ class CrhOriginal(Crh):
 
     def attach(self, system: MrcpSystem, sim: Simulation) -> None:
         p = self.params
-        self.r = (p.threshold if p.threshold is not None
-                  else THRESHOLD_FRACTION * system.scale / float(system.V.max()))
+        crossing = system.scale / float(system.V.max())
+        if p.threshold is not None and p.threshold > crossing:
+            raise ValueError(f"threshold: at most the time the fastest agent takes to cross the "
+                             f"space, {crossing:.6g}, got {p.threshold:.6g} (h_k = r would fly "
+                             f"it past every target)")
+        self.r = p.threshold if p.threshold is not None else THRESHOLD_FRACTION * crossing
         super().attach(system, sim)
 
     def snapshot(self, view: MrcpView) -> Snapshot | None:

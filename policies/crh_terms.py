@@ -118,11 +118,10 @@ def relative_proximity(delta: np.ndarray, Delta: float) -> np.ndarray:
     return np.where(delta <= Delta, 1.0, np.where(delta > 1.0 - Delta, 0.0, mid))
 
 
-def check_neighbour_count(b: object) -> None:
-    """Refuse a neighbour-set size b of (2.8) that is not an integer >= 2: with b = 1, delta
-    (2.10) is 1 for every agent and p (2.11) is 0 for all, so no agent would own any target."""
-    if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 2:
-        raise ValueError(f"b: must be an integer >= 2, got {b!r}")
+def check_integer(field: str, value: object, least: int) -> None:
+    """Refuse a count that is not an integer >= ``least`` (a bool is not a count)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+        raise ValueError(f"{field}: must be an integer >= {least}, got {value!r}")
 
 
 def partition(Y: np.ndarray, P: np.ndarray, Delta: float, b: int = 2) -> np.ndarray:

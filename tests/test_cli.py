@@ -578,3 +578,14 @@ def test_report_shows_an_experiments_main_columns(tmp_path):
     wrong = ExperimentOutput(table=table, markdown="", report_columns=["instance", "length"])
     with pytest.raises(RuntimeError, match="length"):
         run_experiment(Experiment("z", "Z", lambda out, quick: wrong), tmp_path, False)
+
+
+def test_the_parser_imports_no_simulation_code():
+    """A signal while the parser is built is handled like any other (one line), and `edmas
+    --help` is instant: building it loads neither pandas nor matplotlib nor the models."""
+    code = ("import sys; from analysis.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('pandas', 'matplotlib', 'models.mrcp', 'simpy') "
+            "if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
+    assert run.stdout.strip() == "[]"

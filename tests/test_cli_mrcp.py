@@ -182,3 +182,57 @@ def test_policy_args_reach_the_factory_as_toml_values(tmp_path, monkeypatch, cap
                      "kwargs-probe", "--policy-arg", arg]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--gamma", "0.5", "--policy-arg", "neighbours=x"],
+     "--policy-arg neighbours: must be an integer >= 1, got 'x'"),
+    (["--policy-arg", "b=1"], "--policy-arg b: must be an integer >= 2, got 1"),
+    (["--policy", "crh-original", "--policy-arg", "grid=1.5"],
+     "--policy-arg grid: must be an integer >= 1, got 1.5"),
+    (["--policy", "crh-original", "--policy-arg", "threshold=1e300"],
+     "threshold: at most the time the fastest agent takes to cross the space, 66.6667"),
+    (["--policy-arg", "w=[1, inf]"], "--policy-arg: w: numbers must be finite"),
+    (["--policy-arg", "w=1", "--policy-arg", "w=2"], "--policy-arg: w given twice"),
+    (["--policy", ""], "--policy: must not be empty"),
+])
+def test_bad_policy_args_are_one_line_naming_the_flag(tmp_path, capsys, args, message):
+    out = tmp_path / "never"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+class _FailsAtFirstCollection(Crh):
+    """A policy whose own code raises mid-run (as a user's plug-in may)."""
+
+    def on_event(self, event, view):
+        if event.kind == "collected":
+            raise RuntimeError("plug-in bug")  # the line the error names
+        super().on_event(event, view)
+
+
+def _factory_that_fails(**params):
+    raise RuntimeError("cannot build")
+
+
+@pytest.mark.parametrize("factory, message", [
+    (_FailsAtFirstCollection, r"--policy probe: the run failed: RuntimeError: plug-in bug "
+                              r"\(at test_cli_mrcp\.py:\d+ in on_event\)"),
+    (_factory_that_fails, r"--policy probe: its factory failed: RuntimeError: cannot build "
+                          r"\(at test_cli_mrcp\.py:\d+ in _factory_that_fails\)"),
+])
+def test_a_failing_policy_is_one_line_naming_its_code(tmp_path, capsys, monkeypatch, factory,
+                                                      message):
+    """The error names the policy's own line, not SimPy's (which re-raises a copy)."""
+    import re
+
+    import policies
+
+    monkeypatch.setitem(policies.POLICIES, "probe", factory)
+    out = tmp_path / "never"
+    assert main(["simulate", str(EXAMPLE), "--out", str(out), "--policy", "probe"]) == 2
+    err = capsys.readouterr().err
+    assert re.fullmatch(f"edmas: error: {message}\n", err), err
+    assert list(tmp_path.iterdir()) == []

@@ -375,3 +375,19 @@ def test_params_are_checked_and_policies_have_names():
     assert isinstance(make_policy("crh", lookahead=2), Crh)
     with pytest.raises(KeyError):
         make_policy("nope")
+
+
+def test_joint_headings_beyond_the_cap_are_refused_not_built():
+    """V_k (2.34) is a product over the agents: with every open target a heading, 8 agents and
+    5 targets make 390625 joint controls, over MAX_JOINT_CONTROLS: an error, not the tuples."""
+    from policies.crh import MAX_JOINT_CONTROLS
+
+    targets = tuple(RewardTargetSpec((10.0 * k + 5.0, 50.0), 10.0, 500.0) for k in range(5))
+    agents = tuple(RewardAgentSpec((50.0, 10.0 * j + 5.0)) for j in range(8))
+    m = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets, agents=agents)
+    planner = Planner(CrhParams(headings="all"))
+    view = MrcpView(MrcpSystem(m, 0))
+    planner.load(view)
+    assert 5 ** 8 > MAX_JOINT_CONTROLS
+    with pytest.raises(ValueError, match=r"^headings: 390625 joint headings of 8 agents"):
+        planner.controls(np.array(view.positions()), np.arange(5), 1.0)

@@ -22,6 +22,7 @@ from analysis.experiments_crh_original import (
     table_2_2,
     table_2_2_mission,
 )
+from models.mission import load_mission
 from models.mrcp import run_mrcp
 from models.mrcp_spec import MrcpMissionSpec, RewardAgentSpec, RewardTargetSpec
 from policies import make_policy
@@ -223,3 +224,14 @@ def test_cli_simulates_the_original_crh(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--lookahead: does not apply to the original CRH" in err and err.count("\n") == 1
     assert not bad.exists()
+
+
+def test_a_threshold_longer_than_a_crossing_of_the_space_is_refused():
+    """h_k = r when H_k <= r: an r beyond the time to cross the space flies past every target
+    (a run with r = inf stopped with 2 of 11 targets collected)."""
+    m = load_mission(EXAMPLE)
+    with pytest.raises(ValueError, match=r"^threshold: at most .* 66\.6667, got 100"):
+        run_mrcp(m, CrhOriginal(threshold=100.0))
+    with pytest.raises(ValueError, match=r"^threshold: must be finite"):
+        CrhOriginal(threshold=math.inf)
+    assert run_mrcp(m, CrhOriginal(threshold=60.0)).summary["replans"] > 0

@@ -240,3 +240,23 @@ def test_a_scheduler_without_workers_says_so_and_the_batch_waits_for_them(tmp_pa
         assert list(batch.result(timeout=60)["error"]) == ["", ""]
         with dask_executor(address):
             assert capsys.readouterr().err == ""
+
+
+def failing_process(seed: int) -> dict[str, float]:
+    """A replication whose SimPy process raises: SimPy re-raises a copy from its own code."""
+    import simpy
+
+    def process(env):
+        yield env.timeout(1.0)
+        raise ValueError(f"bad seed {seed}")  # the line the error cell must name
+
+    env = simpy.Environment()
+    env.process(process(env))
+    env.run()
+    return toy(seed)
+
+
+def test_an_error_cell_names_the_line_that_raised_it_not_simpys(tmp_path):
+    rows = run_replications(failing_process, [5], tmp_path / "runs.csv", METRICS, progress=False)
+    assert re.fullmatch(r"ValueError: bad seed 5 \(at test_runner\.py:\d+ in process\)",
+                        rows["error"][0]), rows["error"][0]
