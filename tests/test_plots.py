@@ -11,7 +11,6 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-import analysis.plots
 from analysis.plots import plot_convergence, plot_queues, plot_trajectories
 from analysis.plots_mrcp import draw_mrcp, plot_mrcp_trajectories
 from models.mission import load_mission
@@ -43,20 +42,6 @@ def test_mrcp_figures_draw_a_math_like_name_as_text(name, tmp_path):
     ax = Figure().add_subplot()
     draw_mrcp(ax, result)
     assert ax.get_title().splitlines()[0] == name
-
-
-@pytest.fixture
-def drawn(monkeypatch) -> list[Figure]:
-    """The figures the harvesting plots save (still written to their files)."""
-    figures: list[Figure] = []
-    save = analysis.plots._save
-
-    def keep(fig: Figure, path: Path) -> None:
-        figures.append(fig)
-        save(fig, path)
-
-    monkeypatch.setattr(analysis.plots, "_save", keep)
-    return figures
 
 
 def test_starts_and_base_are_drawn_above_the_paths(drawn, tmp_path):

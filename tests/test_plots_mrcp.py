@@ -26,20 +26,6 @@ def result():
     return run_mrcp(load_mission(EXAMPLES / "mrcp-random.toml"), Crh(lookahead=1))
 
 
-@pytest.fixture
-def drawn(monkeypatch) -> list[Figure]:
-    """The figures the MRCP plots save (still written to their files)."""
-    figures: list[Figure] = []
-    save = analysis.plots_mrcp._save
-
-    def keep(fig: Figure, path: Path) -> None:
-        figures.append(fig)
-        save(fig, path)
-
-    monkeypatch.setattr(analysis.plots_mrcp, "_save", keep)
-    return figures
-
-
 def test_one_run_is_legible(result, drawn, tmp_path):
     """``edmas simulate``'s figure: at least the harvesting plots' 720 px, ticks, labels, a
     legend of every symbol, a title with the name and total reward."""
