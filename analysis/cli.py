@@ -366,7 +366,7 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
         given = ", ".join(f"--{_flag(key)}" if key in CRH_OPTIONS else f"--policy-arg {key}"
                           for key in params) or "none"
         raise UsageError(f"--policy {name}: {exc} (options given: {given})") from None
-    except Exception as exc:  # noqa: BLE001 -- a plug-in's factory failing in its own way
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 -- a plug-in's factory failing its way
         raise UsageError(f"--policy {name}: its factory failed: {_failure(exc)}") from None
     return name, params, policy
 
@@ -412,7 +412,7 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
             result = run_mrcp(mission, policy, seed=seed)
         except SimulationError:
             raise
-        except Exception as exc:  # noqa: BLE001 -- a policy that fails mid-run, a plug-in's own
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 -- a policy failing mid-run
             raise UsageError(f"--policy {name}: the run failed: {_failure(exc)}") from None
         summary = {**result.summary, "policy": name, "params": params}
         write_frame_csv(result.events, tmp / "events.csv")

@@ -246,7 +246,7 @@ def _timed_call(fn: ReplicationFn, seed: int) -> tuple[Mapping[str, float] | Non
     start = time.perf_counter()
     try:
         values, error = fn(seed), ""
-    except Exception as exc:  # noqa: BLE001 -- one failed replication must not stop the batch
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 -- one failed replication goes on
         values, error = None, describe_failure(exc)
     return values, time.perf_counter() - start, error
 

@@ -217,11 +217,17 @@ def _factory_that_fails(**params):
     raise RuntimeError("cannot build")
 
 
+def _factory_that_exits(**params):
+    raise SystemExit(7)  # a plug-in's own exit would end edmas with status 7 and no line
+
+
 @pytest.mark.parametrize("factory, message", [
     (_FailsAtFirstCollection, r"--policy probe: the run failed: RuntimeError: plug-in bug "
                               r"\(at test_cli_mrcp\.py:\d+ in on_event\)"),
     (_factory_that_fails, r"--policy probe: its factory failed: RuntimeError: cannot build "
                           r"\(at test_cli_mrcp\.py:\d+ in _factory_that_fails\)"),
+    (_factory_that_exits, r"--policy probe: its factory failed: SystemExit: 7 "
+                          r"\(at test_cli_mrcp\.py:\d+ in _factory_that_exits\)"),
 ])
 def test_a_failing_policy_is_one_line_naming_its_code(tmp_path, capsys, monkeypatch, factory,
                                                       message):

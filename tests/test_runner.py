@@ -260,3 +260,16 @@ def test_an_error_cell_names_the_line_that_raised_it_not_simpys(tmp_path):
     rows = run_replications(failing_process, [5], tmp_path / "runs.csv", METRICS, progress=False)
     assert re.fullmatch(r"ValueError: bad seed 5 \(at test_runner\.py:\d+ in process\)",
                         rows["error"][0]), rows["error"][0]
+
+
+def exits(seed: int) -> dict[str, float]:
+    """A replication that calls sys.exit (a user's code may): a failed row, not the batch's end."""
+    if seed == 1:
+        raise SystemExit(3)
+    return toy(seed)
+
+
+def test_a_replication_that_exits_is_a_failed_row(tmp_path):
+    rows = run_replications(exits, [0, 1, 2], tmp_path / "runs.csv", METRICS, progress=False)
+    assert rows["error"][0] == rows["error"][2] == ""
+    assert rows["error"][1].startswith("SystemExit: 3 (at test_runner.py:")
