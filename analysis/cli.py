@@ -16,6 +16,7 @@ import argparse
 import errno
 import functools
 import hashlib
+import json
 import math
 import os
 import re
@@ -551,7 +552,7 @@ def _optimize(args: argparse.Namespace) -> int:
     from models.simulate import simulate
 
     def progress(row: dict) -> None:
-        trial = f"ellipses {','.join(map(str, row['ellipses']))}, " if "ellipses" in row else ""
+        trial = f"ellipses {_counts(row['ellipses'])}, " if "ellipses" in row else ""
         print(f"edmas: {trial}iteration {row['iteration']}/{args.iterations - 1}: J={row['J']:.6g} "
               f"|grad|={row['grad_norm']:.3g} step={row['step']:.3g}", file=sys.stderr)
 
@@ -588,12 +589,16 @@ def _optimize(args: argparse.Namespace) -> int:
         plot_convergence(found.history, tmp / "convergence.png",
                          f"{mission.name or 'mission'}: {args.family} trajectories")
     s = result.summary
-    trials = (f"; ellipses {','.join(map(str, count))}, the best of {len(tried)} counts tried"
-              if search else "")
+    trials = f"; ellipses {_counts(count)}, the best of {len(tried)} counts tried" if search else ""
     print(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
           f"{len(found.history)} iterations (stopped: {found.stopped}), best at "
           f"{found.best_iteration}{trials}, {wall:.1f} s")
     return 0
+
+
+def _counts(ellipses: Sequence[int]) -> str:
+    """An ellipse count vector as the progress lines print it: ``2,1``."""
+    return ",".join(map(str, ellipses))
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -824,9 +829,8 @@ def _out_folder(text: str) -> Path:
 
 def _policy_arg(text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` of ``--policy-arg``: an identifier, and VALUE as TOML reads it (``5``,
-    ``0.5``, ``true``, ``"a"``, ``[1, 2]``), else the text itself (so are TOML dates, which
-    JSON records could not hold)."""
-    import datetime
+    ``0.5``, ``true``, ``"a"``, ``[1, 2]``), else the text itself; the records are JSON, so a
+    TOML date stays text and an inf or nan anywhere in VALUE is refused."""
     import tomllib
 
     key, equals, value = text.partition("=")
@@ -835,25 +839,13 @@ def _policy_arg(text: str) -> tuple[str, Any]:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a name, got {text!r}")
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
+        json.dumps(parsed, allow_nan=False)
+    except (tomllib.TOMLDecodeError, TypeError):  # not TOML, or a date JSON cannot hold
         return key, value
-    if isinstance(parsed, (datetime.date, datetime.time)):
-        return key, value
-    if not _all_finite(parsed):
+    except ValueError:  # inf or nan
         raise argparse.ArgumentTypeError(f"{key}: numbers must be finite (the records are JSON), "
-                                         f"got {value!r}")
+                                         f"got {value!r}") from None
     return key, parsed
-
-
-def _all_finite(value: Any) -> bool:
-    """No inf or nan anywhere in a TOML value (its lists and tables included)."""
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, list):
-        return all(map(_all_finite, value))
-    if isinstance(value, dict):
-        return all(map(_all_finite, value.values()))
-    return True
 
 
 def _ellipses_count(text: str) -> int | str:

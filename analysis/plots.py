@@ -29,6 +29,12 @@ START_STYLE: dict[str, Any] = {"marker": "^", "ms": 6, "mec": "black", "mew": 0.
 """An agent's start marker (in the agent's colour), above its path and the base."""
 
 
+def agent_color(j: int) -> tuple[float, float, float]:
+    """Agent j's colour in every trajectory plot (tab10 from its fourth colour on, cyclic)."""
+    colors = matplotlib.colormaps["tab10"].colors
+    return colors[(j + 3) % len(colors)]
+
+
 def start_key() -> Line2D:
     """The legend's key of the start markers (each drawn in its agent's colour)."""
     return Line2D([], [], color=AGENT_COLOR, label="start", **START_STYLE)
@@ -59,9 +65,8 @@ def plot_trajectories(result: Any, path: Path) -> None:
         for r in _ranges(mission.base, mission.N):
             ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8,
                                 color=BASE_COLOR, label="base range"))
-    colors = matplotlib.colormaps["tab10"].colors
     for j, positions in enumerate(result.paths):
-        color = colors[(j + 3) % len(colors)]
+        color = agent_color(j)
         ax.plot(positions[:, 0], positions[:, 1], "-", lw=1.2, color=color, label=f"agent {j}")
         ax.plot(positions[:1, 0], positions[:1, 1], color=color, **START_STYLE)
     pad = 0.03 * max(x1 - x0, y1 - y0)

@@ -6,12 +6,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatter
 
 from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure, _save,
-                            start_key)
+                            agent_color, start_key)
 
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
@@ -24,9 +23,8 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
     ax.plot(Y[done, 0], Y[done, 1], "o", color=TARGET_COLOR, ms=4, label="target, collected")
     ax.plot(Y[~done, 0], Y[~done, 1], "o", mfc="none", color=TARGET_COLOR, ms=4,
             label="target, not collected")
-    colors = matplotlib.colormaps["tab10"].colors
     for j, path in enumerate(result.paths):
-        color = colors[(j + 3) % len(colors)]
+        color = agent_color(j)
         ax.plot(path[:, 1], path[:, 2], "-", lw=0.9, color=color, label=f"agent {j}")
         ax.plot(path[:1, 1], path[:1, 2], color=color, **START_STYLE)
     # equal aspect by the limits: a box shrunk to it lets the layout clip the y label

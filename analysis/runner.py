@@ -358,7 +358,7 @@ def _shielded_spawns() -> Iterator[None]:
     before = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         resource_tracker.ensure_running()
-        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)  # it unblocked SIGINT, SIGTERM here
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, before)
@@ -470,7 +470,8 @@ def _check_config(out_csv: Path, config: Mapping[str, Any]) -> None:
     wanted = json.loads(json.dumps(config))
     if stored != wanted:
         if isinstance(stored, dict):
-            keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))
+            keys = sorted(k for k in stored.keys() | wanted.keys()
+                          if stored.get(k) != wanted.get(k))
             what = f"{path.name} differs in {', '.join(keys)}"
         else:
             what = f"{path.name} is missing or unreadable"

@@ -8,7 +8,7 @@ once dispatch returns.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 from des.events import Event
@@ -27,13 +27,13 @@ class Listener(Protocol):
 class EventBus:
     """Dispatches events: bookkeeping first, then listeners in subscription order."""
 
-    kinds: tuple[str, ...] | None = None
-    """The kinds the model publishes, when it tells (``run_mrcp`` and ``simulate`` set them
-    before anything subscribes): a subscription to any other kind is refused."""
-
-    def __init__(self, bookkeeping: Callable[[Event], None], view: object) -> None:
+    def __init__(self, bookkeeping: Callable[[Event], None], view: object,
+                 kinds: Sequence[str] | None = None) -> None:
+        """``kinds``: the kinds the model publishes, when it tells; a subscription to any other
+        kind is refused."""
         self._bookkeeping = bookkeeping
         self._view = view
+        self.kinds = None if kinds is None else tuple(kinds)
         self._listeners: list[tuple[Listener, frozenset[str] | None]] = []
 
     def subscribe(self, listener: Listener, kinds: Iterable[str] | None = None) -> None:

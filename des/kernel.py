@@ -13,7 +13,7 @@ same instant fire in that order. An event that only becomes predictable because 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from typing import Protocol
 
 import simpy
@@ -57,7 +57,8 @@ class Simulation:
 
     ``apply`` is the model's bookkeeping: it brings the state to the event time, switches modes
     and returns the keys of the components whose predictions the event invalidated.
-    ``rank`` orders simultaneous events (a non-negative int, smaller first).
+    ``rank`` orders simultaneous events (a non-negative int, smaller first). ``kinds``, the
+    event kinds the model publishes, lets the bus refuse a subscription to any other.
     """
 
     def __init__(
@@ -66,6 +67,7 @@ class Simulation:
         apply: Callable[[Event], set[Hashable]],
         view: object,
         rank: Callable[[Event], int],
+        kinds: Sequence[str] | None = None,
     ) -> None:
         self.horizon = horizon
         self.env = simpy.Environment()
@@ -74,7 +76,7 @@ class Simulation:
         self._rank = rank
         self._signals: dict[Hashable, simpy.Event] = {}
         self._last_time, self._same_time = -1.0, 0
-        self.bus = EventBus(self._bookkeeping, view)
+        self.bus = EventBus(self._bookkeeping, view, kinds)
         self.bus.subscribe(self.trace)
 
     MAX_EVENTS_AT_ONE_INSTANT = 10_000

@@ -481,8 +481,7 @@ def run_mrcp(mission: MrcpMissionSpec, policy: MrcpPolicy | None = None,
     started = wallclock.perf_counter()
     system = MrcpSystem(mission, seed)
     view = MrcpView(system)
-    sim = Simulation(math.inf, system.apply, view, rank)
-    sim.bus.kinds = KINDS
+    sim = Simulation(math.inf, system.apply, view, rank, KINDS)
     system.replan = sim.replan
     for j in range(mission.N):
         sim.add(("agent", j), _Component(lambda j=j: system.predict_agent(j)))

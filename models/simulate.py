@@ -116,8 +116,7 @@ def simulate(
     samples: list[tuple[float, float, float, float]] = []
     every = mission.horizon / max(plot_samples, 1)
     if engine == "event":
-        sim = Simulation(mission.horizon, system.apply, system.view, rank)
-        sim.bus.kinds = KINDS
+        sim = Simulation(mission.horizon, system.apply, system.view, rank, KINDS)
         for listener in listeners:
             _join(listener, system, sim)
         attached = [factory(system) for factory in attach]

@@ -729,9 +729,9 @@ class TestTraceRecord:
 
 class TestBusSubscriptions:
     def test_kinds_are_checked_against_the_models_kinds(self):
-        sim = Simulation(1.0, lambda e: set(), None, lambda e: 0)
-        sim.bus.subscribe(_Heard(), kinds={"anything"})  # the model did not say its kinds
-        sim.bus.kinds = KINDS
+        untold = Simulation(1.0, lambda e: set(), None, lambda e: 0)
+        untold.bus.subscribe(_Heard(), kinds={"anything"})  # the model did not say its kinds
+        sim = Simulation(1.0, lambda e: set(), None, lambda e: 0, KINDS)
         with pytest.raises(ValueError, match="^kinds: unknown event kind 'xi_0'; known: delta"):
             sim.bus.subscribe(_Heard(), kinds=["xi0", "xi_0"])
         with pytest.raises(TypeError, match="^kinds: must be a collection of event kinds, not "
