@@ -435,11 +435,15 @@ def _run(args: argparse.Namespace) -> int:
     config: dict[str, Any] = {
         "mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest()}
     if mission.kind == "mrcp":
+        from policies import policy_factory
+
         name, params, _ = _mrcp_controller(args, mission)
         metrics = MRCP_METRICS
         config.update(kind="mrcp", policy=name, params=params)
-        fn = functools.partial(mrcp_replication_metrics, mission=mission, policy=name,
-                               params=params)
+        # the factory itself, not its name: a worker process knows only the built-in and
+        # installed policies, not those registered in this one
+        fn = functools.partial(mrcp_replication_metrics, mission=mission,
+                               factory=policy_factory(name), params=params)
     else:
         _no_crh_options(args)
         engine, dt = _engine(args, mission)
@@ -509,15 +513,14 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
     return {m: float(summary[m]) for m in METRICS}
 
 
-def mrcp_replication_metrics(seed: int, *, mission: Any, policy: str,
+def mrcp_replication_metrics(seed: int, *, mission: Any, factory: Callable[..., Any],
                              params: dict[str, Any]) -> dict[str, float]:
     """One replication of ``edmas run`` on an MRCP mission: a fresh controller (policies keep
-    state) named ``policy`` with ``params``, run with ``seed``; returns the
+    state) from ``factory`` with ``params``, run with ``seed``; returns the
     :data:`MRCP_METRICS`."""
     from models.mrcp import run_mrcp
-    from policies import make_policy
 
-    summary = run_mrcp(mission, make_policy(policy, **params), seed=seed).summary
+    summary = run_mrcp(mission, factory(**params), seed=seed).summary
     return {m: float(summary[m]) for m in MRCP_METRICS}
 
 

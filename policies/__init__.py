@@ -51,8 +51,13 @@ def register_policy(name: str, factory: Callable[..., Any]) -> None:
 
 
 def make_policy(name: str, /, **params: Any) -> Any:
-    """A new policy ``name`` with the given parameters. An unknown name is an
-    :class:`UnknownPolicyError`; a plug-in that cannot be imported, a ``ValueError``."""
+    """A new policy ``name`` with the given parameters (see :func:`policy_factory`)."""
+    return policy_factory(name)(**params)
+
+
+def policy_factory(name: str) -> Callable[..., Any]:
+    """The factory of policy ``name``, loaded if it is a plug-in not loaded yet. An unknown name
+    is an :class:`UnknownPolicyError`; a plug-in that cannot be imported, a ``ValueError``."""
     if name not in POLICIES:
         entry = next((e for e in _declared() if e.name == name), None)
         if entry is None:
@@ -61,7 +66,7 @@ def make_policy(name: str, /, **params: Any) -> Any:
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise UnknownPolicyError(f"policy: unknown {name!r}{hint}; known: {', '.join(known)}")
         POLICIES[name] = _load(entry)
-    return POLICIES[name](**params)
+    return POLICIES[name]
 
 
 def policy_names() -> list[str]:

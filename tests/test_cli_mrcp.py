@@ -242,3 +242,37 @@ def test_a_failing_policy_is_one_line_naming_its_code(tmp_path, capsys, monkeypa
     err = capsys.readouterr().err
     assert re.fullmatch(f"edmas: error: {message}\n", err), err
     assert list(tmp_path.iterdir()) == []
+
+
+SCRIPT = """\
+import policies
+from analysis.cli import main
+from policies.crh import Crh
+
+
+class Mine(Crh):
+    pass
+
+
+if __name__ == "__main__":
+    policies.register_policy("mine", Mine)
+    raise SystemExit(main(["run", {mission!r}, "--policy", "mine", "--replications", "2",
+                           "--jobs", "2", "--out", {out!r}]))
+"""
+
+
+def test_a_policy_registered_in_python_runs_in_worker_processes(tmp_path):
+    """Spawned workers know only the built-in and installed policies: the batch sends them the
+    registered factory itself (every row failed with 'unknown policy' when it sent the name)."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "mine.py"
+    script.write_text(SCRIPT.format(mission=str(EXAMPLE), out=str(tmp_path / "runs")))
+    root = Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(root)})
+    assert run.returncode == 0, run.stderr
+    rows = pd.read_csv(tmp_path / "runs" / "runs.csv", keep_default_na=False)
+    assert list(rows["error"]) == ["", ""] and (rows["collected"] > 0).all()
