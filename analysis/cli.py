@@ -69,6 +69,17 @@ class Terminated(BaseException):
         self.signum = signum
 
 
+class StdoutError(Exception):
+    """Standard output cannot be written (a closed pipe, a full disk); raised by :func:`_say`."""
+
+    def __init__(self, exc: OSError) -> None:
+        super().__init__(exc.strerror or str(exc))
+        self.reader_gone = isinstance(exc, BrokenPipeError)
+
+
+SIGPIPE_STATUS = 128 + int(getattr(signal, "SIGPIPE", 13))  # 13 on every POSIX system
+"""The exit status when standard output's reader has gone."""
+
 TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 """The signals that raise :class:`Terminated` while a command runs (no SIGHUP on Windows)."""
 
@@ -76,7 +87,8 @@ TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if h
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors raise :class:`UsageError` instead of printing usage. A
     misspelt flag is named even when a required one is missing too (``--ou DIR`` for ``--out``:
-    argparse would only say that ``--out`` is required)."""
+    argparse would only say that ``--out`` is required). Help and version text go through
+    :func:`_say`."""
 
     _given: Sequence[str] = ()
 
@@ -93,11 +105,33 @@ class _Parser(argparse.ArgumentParser):
                     raise UsageError(f"{flag}: unrecognized argument")
         raise UsageError(_rephrase(message))
 
+    def _print_message(self, message: str, file: Any = None) -> None:
+        # argparse drops a failed write (--help into a closed pipe: exit 0, the text lost)
+        if message and file is sys.stdout:
+            _say(message, end="")
+        else:
+            super()._print_message(message, file)
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``edmas`` command line ``argv`` (default ``sys.argv[1:]``); return the exit status:
-    0 success, 1 some replications failed (``run``), 2 bad input, 128 + N stopped by signal N
-    (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
+    0 success, 1 some replications failed (``run``), 2 bad input (or standard output cannot be
+    written), 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM, 129 SIGHUP, 141 when standard
+    output's reader has gone, as a tool killed by SIGPIPE: ``edmas list | head -1``)."""
+    try:
+        status = _command(argv)
+        _say(end="")  # anything still buffered is flushed here, not at exit
+        return status
+    except StdoutError as exc:
+        if exc.reader_gone:
+            return SIGPIPE_STATUS
+        print(f"edmas: error: standard output: {exc}", file=sys.stderr)
+        return 2
+
+
+def _command(argv: Sequence[str] | None) -> int:
+    """Parse ``argv`` and run its command; bad input, a run that cannot go on and the stop
+    signals become one stderr line and their exit status."""
     args = None
     try:
         with _signals_raise():
@@ -117,6 +151,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 128 + signum
     except SystemExit as exc:  # --help and --version
         return exc.code if isinstance(exc.code, int) else 0
+
+
+def _say(text: str = "", end: str = "\n") -> None:
+    """Write ``text + end`` on standard output and flush it (``_say(end="")`` only flushes), so
+    that a closed pipe, a full disk or a closed descriptor is met here, as :class:`StdoutError`,
+    and not in the flush at exit (a traceback). After such an error standard output is the null
+    device, whose flush at exit cannot fail."""
+    message = text + end
+    try:
+        if sys.stdout is None:  # started with descriptor 1 closed
+            if message:
+                raise OSError(errno.EBADF, os.strerror(errno.EBADF))
+            return
+        sys.stdout.write(message)
+        sys.stdout.flush()
+    except OSError as exc:
+        if sys.stdout is not None:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
+        raise StdoutError(exc) from None
 
 
 @contextmanager
@@ -330,7 +385,7 @@ def _simulate(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
         write_simulation(result, tmp)
     s = result.summary
-    print(f"{args.out}: J={s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
+    _say(f"{args.out}: J={s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
           f"{len(result.events)} events, {s['wall_time_s']:.3f} s")
     return 0
 
@@ -421,7 +476,7 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
         plot_mrcp_trajectories([(result, mission.name or "mission")], tmp / "trajectories.png",
                                columns=1)
     s = result.summary
-    print(f"{args.out}: total reward {s['total_reward']:.6g}, {s['collected']} of {s['targets']} "
+    _say(f"{args.out}: total reward {s['total_reward']:.6g}, {s['collected']} of {s['targets']} "
           f"targets, mission time {s['mission_time']:.6g}, {s['replans']} decisions, "
           f"{s['wall_time_s']:.3f} s")
     return 0
@@ -476,7 +531,7 @@ def _run(args: argparse.Namespace) -> int:
     failed = int((rows["error"] != "").sum())
     ok = rows.loc[rows["error"] == "", metrics[0]]
     sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
-    print(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
+    _say(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
           f"{metrics[0]} mean {ok.mean():.6g} (standard error {sem:.3g})")
     if failed:
         print(f"edmas: {failed} of {len(rows)} replications failed; see the error column of "
@@ -510,18 +565,18 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
     from models.simulate import simulate
 
     summary = simulate(mission, engine=engine, dt=dt, seed=seed, plot_samples=0).summary
-    return {m: float(summary[m]) for m in METRICS}
+    return {m: summary[m] for m in METRICS}
 
 
 def mrcp_replication_metrics(seed: int, *, mission: Any, factory: Callable[..., Any],
-                             params: dict[str, Any]) -> dict[str, float]:
+                             params: dict[str, Any]) -> dict[str, float | int]:
     """One replication of ``edmas run`` on an MRCP mission: a fresh controller (policies keep
     state) from ``factory`` with ``params``, run with ``seed``; returns the
     :data:`MRCP_METRICS`."""
     from models.mrcp import run_mrcp
 
     summary = run_mrcp(mission, factory(**params), seed=seed).summary
-    return {m: float(summary[m]) for m in MRCP_METRICS}
+    return {m: summary[m] for m in MRCP_METRICS}
 
 
 def _optimize(args: argparse.Namespace) -> int:
@@ -593,7 +648,7 @@ def _optimize(args: argparse.Namespace) -> int:
                          f"{mission.name or 'mission'}: {args.family} trajectories")
     s = result.summary
     trials = f"; ellipses {_counts(count)}, the best of {len(tried)} counts tried" if search else ""
-    print(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
+    _say(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
           f"{len(found.history)} iterations (stopped: {found.stopped}), best at "
           f"{found.best_iteration}{trials}, {wall:.1f} s")
     return 0
@@ -633,7 +688,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             entries.append((experiment, output))
         command = " ".join(["edmas reproduce", *args.names, *(["--quick"] if args.quick else [])])
         write_report(tmp, entries, command)
-    print(args.out / "report.md")
+    _say(str(args.out / "report.md"))
     return 0
 
 
@@ -643,7 +698,7 @@ def _list(args: argparse.Namespace) -> int:
     registered = experiments.experiments()
     width = max((len(e.name) for e in registered), default=0)
     for e in registered:
-        print(f"{e.name:<{width}}  {e.title}")
+        _say(f"{e.name:<{width}}  {e.title}")
     return 0
 
 

@@ -7,7 +7,8 @@ interrupted batch resumes without redoing finished replications, and one failing
 recorded in its ``error`` cell instead of stopping the batch (as desmod does).
 
 The file holds the columns ``replication, seed, <metrics...>, wall_time_s, error``; floats are
-written with ``repr`` (shortest exact round trip), missing values as empty cells. A sidecar
+written with ``repr`` (shortest exact round trip), integers (counts) as integers, missing values
+as empty cells. A sidecar
 ``<name>.json`` holds the caller's ``config`` (e.g. a digest of the mission) so that a resume never
 mixes rows made from a different configuration.
 
@@ -28,6 +29,7 @@ import json
 import math
 import multiprocessing
 import multiprocessing.connection
+import numbers
 import os
 import re
 import signal
@@ -195,7 +197,8 @@ def run_replications(
     final = [rows[k] for k in range(len(seeds))]
     _write_rows(out_csv, header, final)
     frame = pd.DataFrame(final, columns=header)
-    frame[list(metrics) + ["wall_time_s"]] = frame[list(metrics) + ["wall_time_s"]].astype(float)
+    for name in [*metrics, "wall_time_s"]:  # a count is int64 unless a row lacks it (as read_csv)
+        frame[name] = pd.to_numeric(frame[name])
     return frame
 
 
@@ -388,13 +391,13 @@ def _row(k: int, seed: int, metrics: Sequence[str], values: Mapping[str, float] 
          wall: float, error: str) -> Row:
     """One record; a result missing a metric (or not a number) becomes an error row."""
     row: Row = {"replication": k, "seed": seed, "wall_time_s": wall, "error": error}
-    numbers: dict[str, float | None] = dict.fromkeys(metrics)
+    measured: dict[str, int | float | None] = dict.fromkeys(metrics)
     if values is not None and not error:
         try:
-            numbers = {m: float(values[m]) for m in metrics}
+            measured = {m: _number(values[m]) for m in metrics}
         except (KeyError, TypeError, ValueError) as exc:
             row["error"] = _describe(exc)
-    return row | numbers
+    return row | measured
 
 
 def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) -> Row | None:
@@ -405,11 +408,25 @@ def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) 
     try:
         row: Row = {"replication": int(raw["replication"]), "seed": int(raw["seed"])}
         for name in [*metrics, "wall_time_s"]:
-            row[name] = float(raw[name]) if raw[name] else None
+            row[name] = _number(raw[name]) if raw[name] else None
     except ValueError:
         return None
     row["error"] = raw["error"]
     return row
+
+
+def _number(value: Any) -> int | float:
+    """A metric's value: an integer (a count, a bool, numpy's integers, an integer cell) stays
+    an integer, so that ``runs.csv`` says 12, not 12.0; anything else is a float. Raises
+    TypeError or ValueError if it is not a number."""
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, str):
+        try:
+            return int(value)
+        except ValueError:
+            return float(value)
+    return float(value)
 
 
 def _format(value: Any) -> str:

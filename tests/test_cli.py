@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import errno
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -474,6 +475,38 @@ def test_console_script(tmp_path):
     assert failed.stderr.splitlines() == [failed.stderr.strip()]
     assert "horizon" in failed.stderr
     assert not (tmp_path / "out").exists()
+
+
+def _stdout_into(target: str, args: list[str]) -> subprocess.CompletedProcess:
+    """Run ``edmas ARGS`` with standard output a pipe whose reader is gone (``pipe``), a full
+    disk (``full``) or a closed descriptor (``closed``)."""
+    command = [sys.executable, "-m", "analysis.cli", *args]
+    if target == "pipe":
+        read, write = os.pipe()
+        os.close(read)
+        try:
+            return subprocess.run(command, cwd=ROOT, stdout=write, stderr=subprocess.PIPE, text=True)
+        finally:
+            os.close(write)
+    if target == "full":
+        with open("/dev/full", "w") as full:
+            return subprocess.run(command, cwd=ROOT, stdout=full, stderr=subprocess.PIPE, text=True)
+    return subprocess.run(command, cwd=ROOT, stderr=subprocess.PIPE, text=True,
+                          preexec_fn=lambda: os.close(1))
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
+@pytest.mark.parametrize("args", [["list"], ["--help"], ["--version"]])
+def test_standard_output_that_cannot_be_written_is_one_line_or_silent_sigpipe(args):
+    """``edmas list | head -1`` ends as a tool killed by SIGPIPE would (status 141, nothing on
+    stderr); a full disk or a closed descriptor is one line and status 2; never a traceback
+    (also not from argparse's help, which drops a failed write and would exit 0)."""
+    gone = _stdout_into("pipe", args)
+    assert (gone.returncode, gone.stderr) == (141, "")
+    for target, reason in (("full", "No space left on device"), ("closed", "Bad file descriptor")):
+        failed = _stdout_into(target, args)
+        assert failed.returncode == 2
+        assert failed.stderr == f"edmas: error: standard output: {reason}\n"
 
 
 # --- a Dask cluster (--scheduler) ----------------------------------------------------------------

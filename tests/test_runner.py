@@ -65,6 +65,29 @@ def test_floats_are_written_exactly(tmp_path):
     assert float(record["J"]) == toy(0)["J"] == rows["J"][0]
 
 
+def counts(seed: int) -> dict[str, object]:
+    """A replication whose metrics are counts of several integer types and one float."""
+    if seed == 3:
+        raise ValueError("bad seed 3")
+    return {"J": seed, "J1": np.int64(10 * seed), "J2": seed / 4}
+
+
+def test_counts_stay_integers_in_the_file_the_frame_and_a_resume(tmp_path):
+    """Counts are written as 2, not 2.0, read back as integers on a resume (rewritten byte for
+    byte), and int64 in the frame unless a failed row leaves a gap (then float, as read_csv)."""
+    out = tmp_path / "runs.csv"
+    rows = run_replications(counts, [1, 2], out, METRICS, progress=False)
+    with open(out, newline="") as fh:
+        records = list(csv.DictReader(fh))
+    assert [(r["J"], r["J1"], r["J2"]) for r in records] == [("1", "10", "0.25"), ("2", "20", "0.5")]
+    assert [str(rows[m].dtype) for m in METRICS] == ["int64", "int64", "float64"]
+    first = out.read_text()
+    assert run_replications(counts, [1, 2], out, METRICS, progress=False)["J1"].tolist() == [10, 20]
+    assert out.read_text() == first
+    gapped = run_replications(counts, [1, 3], tmp_path / "gap.csv", METRICS, progress=False)
+    assert str(gapped["J"].dtype) == "float64" and gapped["J"].isna().tolist() == [False, True]
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_failing_replication_is_recorded_and_the_run_continues(tmp_path, jobs):
     rows = run_replications(toy, [1, 2, 3, 4], tmp_path / "runs.csv", METRICS, jobs=jobs,
