@@ -29,10 +29,17 @@ START_STYLE: dict[str, Any] = {"marker": "^", "ms": 6, "mec": "black", "mew": 0.
 """An agent's start marker (in the agent's colour), above its path and the base."""
 
 
-def agent_color(j: int) -> tuple[float, float, float]:
-    """Agent j's colour in every trajectory plot (tab10 from its fourth colour on, cyclic)."""
+AGENT_LINESTYLES = ("-", "--", ":", "-.")
+"""Each time tab10's colours come round again the agents' line style changes (agents 10-19 are
+dashed, ...), so that no two of the first 40 agents look alike."""
+
+
+def agent_line(j: int) -> dict[str, Any]:
+    """Agent j's path style in every trajectory plot: a colour of tab10 from its fourth on
+    (cyclic) and a line style of :data:`AGENT_LINESTYLES`."""
     colors = matplotlib.colormaps["tab10"].colors
-    return colors[(j + 3) % len(colors)]
+    return {"color": colors[(j + 3) % len(colors)],
+            "ls": AGENT_LINESTYLES[j // len(colors) % len(AGENT_LINESTYLES)]}
 
 
 def start_key() -> Line2D:
@@ -66,9 +73,9 @@ def plot_trajectories(result: Any, path: Path) -> None:
             ax.add_patch(Circle((x, y), min(r, reach), fill=False, ls="--", lw=0.8,
                                 color=BASE_COLOR, label="base range"))
     for j, positions in enumerate(result.paths):
-        color = agent_color(j)
-        ax.plot(positions[:, 0], positions[:, 1], "-", lw=1.2, color=color, label=f"agent {j}")
-        ax.plot(positions[:1, 0], positions[:1, 1], color=color, **START_STYLE)
+        line = agent_line(j)
+        ax.plot(positions[:, 0], positions[:, 1], lw=1.2, label=f"agent {j}", **line)
+        ax.plot(positions[:1, 0], positions[:1, 1], color=line["color"], **START_STYLE)
     pad = 0.03 * max(x1 - x0, y1 - y0)
     ax.set_xlim(x0 - pad, x1 + pad)
     ax.set_ylim(y0 - pad, y1 + pad)

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatter
 
 from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure, _save,
-                            agent_color, start_key)
+                            agent_line, start_key)
 
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
@@ -24,9 +24,9 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
     ax.plot(Y[~done, 0], Y[~done, 1], "o", mfc="none", color=TARGET_COLOR, ms=4,
             label="target, not collected")
     for j, path in enumerate(result.paths):
-        color = agent_color(j)
-        ax.plot(path[:, 1], path[:, 2], "-", lw=0.9, color=color, label=f"agent {j}")
-        ax.plot(path[:1, 1], path[:1, 2], color=color, **START_STYLE)
+        line = agent_line(j)
+        ax.plot(path[:, 1], path[:, 2], lw=0.9, label=f"agent {j}", **line)
+        ax.plot(path[:1, 1], path[:1, 2], color=line["color"], **START_STYLE)
     # equal aspect by the limits: a box shrunk to it lets the layout clip the y label
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x", fontsize=8)

@@ -282,9 +282,10 @@ class Planner:
             raise RuntimeError(f"CRH: an agent has no active target at H_k = {H!r}")
         count = math.prod(a.size for a in per_agent)
         if count > MAX_JOINT_CONTROLS:
+            remedy = "fewer agents" + (", or headings 'active'" if self.p.headings == "all" else "")
             raise ValueError(f"headings: {count} joint headings of {len(per_agent)} agents, more "
                              f"than {MAX_JOINT_CONTROLS} (V_k (2.34) grows as a power of the "
-                             f"agents); use fewer agents, or headings 'active'")
+                             f"agents); use {remedy}")
         joint = list(itertools.product(*per_agent))
         distinct = [c for c in joint if len(set(c)) == len(c)]
         return distinct or joint

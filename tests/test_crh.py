@@ -389,5 +389,18 @@ def test_joint_headings_beyond_the_cap_are_refused_not_built():
     view = MrcpView(MrcpSystem(m, 0))
     planner.load(view)
     assert 5 ** 8 > MAX_JOINT_CONTROLS
-    with pytest.raises(ValueError, match=r"^headings: 390625 joint headings of 8 agents"):
+    with pytest.raises(ValueError, match=r"^headings: 390625 joint headings of 8 agents.*"
+                                         r"use fewer agents, or headings 'active'$"):
         planner.controls(np.array(view.positions()), np.arange(5), 1.0)
+
+
+def test_joint_headings_beyond_the_cap_with_active_headings_suggest_fewer_agents_only():
+    """Under the default headings 'active', 12 agents with 3 active targets each still make
+    3^12 joint controls; the error does not suggest the headings already in use."""
+    targets = tuple(RewardTargetSpec((50.0 + 30.0 * math.cos(a), 50.0 + 30.0 * math.sin(a)),
+                                     10.0, 500.0) for a in (0.0, 2.0, 4.0))
+    agents = (RewardAgentSpec((50.0, 50.0)),) * 12
+    m = MrcpMissionSpec(space=SPACE, base=(50.0, 50.0), targets=targets, agents=agents)
+    with pytest.raises(ValueError, match=r"^headings: 531441 joint headings of 12 agents.*"
+                                         r"use fewer agents$"):
+        run_mrcp(m, Crh(lookahead=1))

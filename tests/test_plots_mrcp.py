@@ -88,3 +88,18 @@ def test_event_vs_time_has_a_title_and_plain_log_ticks(decisions, drawn, tmp_pat
     shown = [text for text in texts if text]
     assert len(shown) >= 2
     assert all(text.isdigit() for text in shown), shown
+
+
+def test_twelve_agents_have_twelve_distinct_path_styles():
+    """tab10 has 10 colours: from the eleventh agent on the line style changes too, so that no
+    two paths (and legend keys) look alike."""
+    from dataclasses import replace
+
+    mission = load_mission(EXAMPLES / "mrcp-random.toml")
+    mission = replace(mission, agents=mission.agents[:1] * 12, targets=mission.targets[:2],
+                      arrivals=None)  # two targets: the joint headings stay few
+    ax = Figure().add_subplot()
+    analysis.plots_mrcp.draw_mrcp(ax, run_mrcp(mission, Crh(lookahead=1)))
+    paths = [line for line in ax.get_lines() if line.get_label().startswith("agent")]
+    assert len(paths) == 12
+    assert len({(line.get_color(), line.get_linestyle()) for line in paths}) == 12
