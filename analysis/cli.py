@@ -769,12 +769,16 @@ def _check_out(out: Path) -> None:
 
 @contextmanager
 def _staged(dest: Path) -> Iterator[Path]:
-    """Yield a fresh hidden folder beside ``dest``; on success move its files into ``dest``
-    (created if needed, same-named files replaced), on failure remove it and any parent folders
-    created for it, so a failed command leaves nothing behind. An OSError creating the folder,
-    writing into it (see :func:`_about_output`) or moving it is the ``--out`` UsageError."""
+    """Yield a fresh hidden folder: beside ``dest`` if it is new (renamed to it on success),
+    else inside it (on the same file system even if ``dest`` is a mount point, so that moving is
+    renaming), whose files then replace the same-named ones of ``dest``, all or none (a folder
+    in the way of a file is found before any is moved). On failure it is removed with any
+    parent folders created for it, so a failed command leaves nothing behind. An OSError
+    creating the folder, writing into it (see :func:`_about_output`) or moving it is the
+    ``--out`` UsageError."""
     created = [p for p in (dest.parent, *dest.parent.parents) if not p.exists()]
-    tmp = dest.parent / f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp"
+    tag = uuid.uuid4().hex[:8]
+    tmp = dest / f".staging.{tag}.tmp" if dest.is_dir() else dest.parent / f".{dest.name}.{tag}.tmp"
     try:
         dest.parent.mkdir(parents=True, exist_ok=True)
         tmp.mkdir()
@@ -783,8 +787,13 @@ def _staged(dest: Path) -> Iterator[Path]:
         raise _out_error(dest, exc) from None
     try:
         yield tmp
-        if dest.exists():
-            for item in tmp.iterdir():
+        if tmp.parent == dest:
+            items = list(tmp.iterdir())
+            blocked = next((dest / i.name for i in items if (dest / i.name).is_dir()), None)
+            if blocked is not None:
+                raise UsageError(f"--out: cannot write {blocked} (a folder is in its way); "
+                                 f"nothing in {dest} was changed")
+            for item in items:
                 os.replace(item, dest / item.name)
             tmp.rmdir()
         else:

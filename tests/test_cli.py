@@ -213,15 +213,36 @@ def test_a_failed_write_is_an_out_error_and_leaves_nothing(tmp_path, capsys, mon
     assert [p.name for p in tmp_path.iterdir()] == ["tiny.toml"]
 
 
-def test_a_failed_move_into_out_is_an_out_error(tmp_path, capsys, tiny):
+def test_a_failed_move_into_out_is_an_out_error_and_changes_nothing(tmp_path, capsys, tiny):
     """The last step, moving the files into an existing --out, can fail too (here a folder
-    stands where a file goes): one line, and no staging folder left beside --out."""
+    stands where a file goes): one line, no staging folder left, and none of the earlier
+    run's files replaced (events.csv would be moved before summary.json)."""
     out = tmp_path / "out"
     (out / "summary.json" / "inside").mkdir(parents=True)
+    (out / "events.csv").write_text("the earlier run's")
     assert main(["simulate", str(tiny), "--out", str(out)]) == 2
-    one_error_line(capsys, "--out: cannot write", str(out))
+    one_error_line(capsys, "--out: cannot write", str(out / "summary.json"), "nothing in")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "tiny.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["events.csv", "summary.json"]
     assert (out / "summary.json" / "inside").is_dir()
+    assert (out / "events.csv").read_text() == "the earlier run's"
+
+
+def test_an_existing_out_is_staged_inside_itself(tmp_path, monkeypatch, tiny):
+    """Inside an existing --out (a mount point, say), the staging folder is on its file
+    system, so the final moves are renames (beside it they failed across devices)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    staged = []
+
+    def record(result, out_dir):
+        staged.append(out_dir)
+        (out_dir / "summary.json").write_text("{}")
+
+    monkeypatch.setattr("analysis.report.write_simulation", record)
+    assert main(["simulate", str(tiny), "--out", str(out)]) == 0
+    assert staged[0].parent == out and staged[0].name.startswith(".staging.")
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
 
 
 def test_reproduce_checks_example_files_before_writing(tmp_path, capsys, monkeypatch):
