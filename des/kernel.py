@@ -76,6 +76,7 @@ class Simulation:
         self._rank = rank
         self._signals: dict[Hashable, simpy.Event] = {}
         self._last_time, self._same_time = -1.0, 0
+        self._failure: Exception | None = None
         self.bus = EventBus(self._bookkeeping, view, kinds)
         self.bus.subscribe(self.trace)
 
@@ -104,6 +105,17 @@ class Simulation:
                 signal.succeed()
 
     def _run(self, key: Hashable, component: Component):
+        """The component's process. An error in it, or in the bookkeeping and listeners its
+        events reach, ends the run and is kept for :meth:`run` to raise as itself: SimPy raises
+        a copy rebuilt from the error's ``args``, which for an exception class whose constructor
+        takes other arguments is a TypeError about that constructor instead."""
+        try:
+            yield from self._cycle(key, component)
+        except Exception as exc:  # noqa: BLE001 -- kept and re-raised by run
+            self._failure = exc
+            raise simpy.core.StopSimulation(None) from None
+
+    def _cycle(self, key: Hashable, component: Component):
         env = self.env
         while True:
             signal = env.event()
@@ -125,3 +137,5 @@ class Simulation:
 
     def run(self) -> None:
         self.env.run(until=self.horizon)
+        if self._failure is not None:
+            raise self._failure

@@ -665,6 +665,33 @@ def test_zeno_behaviour_is_stopped():
     assert len(sim.trace.events) <= Simulation.MAX_EVENTS_AT_ONE_INSTANT + 1
 
 
+class _Picky(Exception):
+    """An error whose constructor does not take its own ``args``: SimPy cannot rebuild it."""
+
+    def __init__(self, code: int, detail: str) -> None:
+        super().__init__(f"{code}: {detail}")
+
+
+def test_a_listeners_error_is_raised_as_itself_and_ends_the_run():
+    """SimPy re-raises a process's error as ``type(e)(*e.args)``, a TypeError about _Picky's
+    constructor here; the run raises the listener's own error, and no event follows it."""
+    model = _FakeModel()
+    model.components.update(A=_Scripted([Event(1.0, "x"), Event(2.0, "x")]))
+    sim = Simulation(10.0, model.apply, None, lambda e: 0)
+    sim.add("A", model.components["A"])
+    raised = _Picky(7, "refused")
+
+    class Refuses:
+        def on_event(self, event, view):
+            raise raised
+
+    sim.bus.subscribe(Refuses())
+    with pytest.raises(_Picky) as caught:
+        sim.run()
+    assert caught.value is raised and str(caught.value) == "7: refused"
+    assert [e.time for e in sim.trace.events] == [1.0]
+
+
 class TestFixedStep:
     def test_steps_cover_the_horizon_with_a_short_last_one(self):
         class Clock:
