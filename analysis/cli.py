@@ -386,7 +386,7 @@ def _simulate(args: argparse.Namespace) -> int:
         write_simulation(result, tmp)
     s = result.summary
     _say(f"{args.out}: J={s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
-          f"{len(result.events)} events, {s['wall_time_s']:.3f} s")
+         f"{len(result.events)} events, {s['wall_time_s']:.3f} s")
     return 0
 
 
@@ -477,8 +477,8 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
                                columns=1)
     s = result.summary
     _say(f"{args.out}: total reward {s['total_reward']:.6g}, {s['collected']} of {s['targets']} "
-          f"targets, mission time {s['mission_time']:.6g}, {s['replans']} decisions, "
-          f"{s['wall_time_s']:.3f} s")
+         f"targets, mission time {s['mission_time']:.6g}, {s['replans']} decisions, "
+         f"{s['wall_time_s']:.3f} s")
     return 0
 
 
@@ -532,7 +532,7 @@ def _run(args: argparse.Namespace) -> int:
     ok = rows.loc[rows["error"] == "", metrics[0]]
     sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
     _say(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
-          f"{metrics[0]} mean {ok.mean():.6g} (standard error {sem:.3g})")
+         f"{metrics[0]} mean {ok.mean():.6g} (standard error {sem:.3g})")
     if failed:
         print(f"edmas: {failed} of {len(rows)} replications failed; see the error column of "
               f"{out_csv}", file=sys.stderr)
@@ -649,8 +649,8 @@ def _optimize(args: argparse.Namespace) -> int:
     s = result.summary
     trials = f"; ellipses {_counts(count)}, the best of {len(tried)} counts tried" if search else ""
     _say(f"{args.out}: J {found.J_start:.6g} -> {s['J']:.6g} (J1={s['J1']:.6g}, J2={s['J2']:.6g}), "
-          f"{len(found.history)} iterations (stopped: {found.stopped}), best at "
-          f"{found.best_iteration}{trials}, {wall:.1f} s")
+         f"{len(found.history)} iterations (stopped: {found.stopped}), best at "
+         f"{found.best_iteration}{trials}, {wall:.1f} s")
     return 0
 
 

@@ -8,9 +8,8 @@ recorded in its ``error`` cell instead of stopping the batch (as desmod does).
 
 The file holds the columns ``replication, seed, <metrics...>, wall_time_s, error``; floats are
 written with ``repr`` (shortest exact round trip), integers (counts) as integers, missing values
-as empty cells. A sidecar
-``<name>.json`` holds the caller's ``config`` (e.g. a digest of the mission) so that a resume never
-mixes rows made from a different configuration.
+as empty cells. A sidecar ``<name>.json`` holds the caller's ``config`` (e.g. a digest of the
+mission) so that a resume never mixes rows made from a different configuration.
 
 A Dask cluster is an executor too: :func:`dask_executor` connects to a scheduler (``edmas run
 --scheduler ADDRESS``), and :func:`using` makes an executor the default of every
