@@ -685,6 +685,7 @@ def _reproduce(args: argparse.Namespace) -> int:
                 output = experiments.run_experiment(experiment, tmp, args.quick)
             except experiments.ExperimentError as exc:
                 raise UsageError(str(exc)) from None
+            print(f"edmas: {name}: done in {output.wall_time_s:.1f} s", file=sys.stderr)
             entries.append((experiment, output))
         command = " ".join(["edmas reproduce", *args.names, *(["--quick"] if args.quick else [])])
         write_report(tmp, entries, command)

@@ -12,6 +12,7 @@ instant and does not load the simulation stack.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -34,13 +35,15 @@ class ExperimentError(ValueError):
 @dataclass(frozen=True)
 class ExperimentOutput:
     """What an experiment produced: ``table`` (written as ``NAME.csv``), ``markdown`` (the body
-    of ``NAME.md``), the file names of the ``figures`` it wrote into its output folder, and the
-    ``report_columns`` of the table that ``report.md`` shows (None: all of them)."""
+    of ``NAME.md``), the file names of the ``figures`` it wrote into its output folder, the
+    ``report_columns`` of the table that ``report.md`` shows (None: all of them), and the
+    ``wall_time_s`` it took (set by :func:`run_experiment`)."""
 
     table: pd.DataFrame
     markdown: str
     figures: list[str] = field(default_factory=list)
     report_columns: list[str] | None = None
+    wall_time_s: float | None = None
 
 
 ExperimentFn = Callable[[Path, bool], ExperimentOutput]
@@ -91,7 +94,9 @@ def get(name: str) -> Experiment:
 
 
 def run_experiment(experiment: Experiment, out_dir: Path, quick: bool) -> ExperimentOutput:
-    """Run ``experiment`` into ``out_dir`` and write its ``NAME.csv`` and ``NAME.md``."""
+    """Run ``experiment`` into ``out_dir``, write its ``NAME.csv`` and ``NAME.md``, and return
+    its output with the wall time it took."""
+    start = time.perf_counter()
     output = experiment.fn(out_dir, quick)
     missing = [f for f in output.figures if not (out_dir / f).is_file()]
     if missing:
@@ -102,7 +107,7 @@ def run_experiment(experiment: Experiment, out_dir: Path, quick: bool) -> Experi
     write_frame_csv(output.table, out_dir / f"{experiment.name}.csv")
     text = f"# {experiment.name}: {experiment.title}\n\n{output.markdown.rstrip()}\n"
     (out_dir / f"{experiment.name}.md").write_text(text, encoding="utf-8")
-    return output
+    return replace(output, wall_time_s=time.perf_counter() - start)
 
 
 def find_example(filename: str) -> Path:

@@ -76,15 +76,20 @@ def write_report(
     command: str,
 ) -> Path:
     """Write ``out_dir/report.md``: for each experiment its table, links to its Markdown and CSV,
-    and its figures embedded, under the run date and the edmas version. Returns the path."""
+    and its figures embedded, under the run date, the edmas version and the wall times. Returns
+    the path."""
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    times = [output.wall_time_s for _, output in entries]
+    total = f" in {_duration(sum(times))}" if None not in times else ""
     parts = [
         "# edmas reproduction report\n",
-        f"edmas {edmas_version()}, run {now} with `{command}`.\n",
+        f"edmas {edmas_version()}, run {now} with `{command}`{total}.\n",
         ("Every number in the `edmas` columns is computed by this run. Published values appear "
          "only as labelled reference columns whose names start with `thesis_`.\n"),
         "## Contents\n",
-        "".join(f"- [{exp.name}](#{_anchor(exp)}): {exp.title}\n" for exp, _ in entries),
+        "".join(f"- [{exp.name}](#{_anchor(exp)}): {exp.title}"
+                f"{'' if output.wall_time_s is None else f' ({_duration(output.wall_time_s)})'}\n"
+                for exp, output in entries),
     ]
     for exp, output in entries:
         parts.append(f"## {exp.name}: {exp.title}\n")
@@ -100,6 +105,12 @@ def write_report(
     path = out_dir / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")
     return path
+
+
+def _duration(seconds: float) -> str:
+    """A wall time as the report prints it: ``42 s``, ``3 min 05 s``."""
+    whole = round(seconds)
+    return f"{whole} s" if whole < 60 else f"{whole // 60} min {whole % 60:02d} s"
 
 
 def _anchor(exp: Experiment) -> str:

@@ -7,6 +7,7 @@ import csv
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -632,6 +633,32 @@ def test_report_shows_an_experiments_main_columns(tmp_path):
     wrong = ExperimentOutput(table=table, markdown="", report_columns=["instance", "length"])
     with pytest.raises(RuntimeError, match="length"):
         run_experiment(Experiment("z", "Z", lambda out, quick: wrong), tmp_path, False)
+
+
+def test_reproduce_reports_each_experiments_wall_time(tmp_path, capsys, monkeypatch):
+    """Each experiment's wall time (measured around its function) is printed when it ends and
+    listed in the report's contents, with the total in its opening line."""
+    import pandas as pd
+
+    def slow(out_dir, quick):
+        time.sleep(0.2)
+        return experiments.ExperimentOutput(table=pd.DataFrame({"a": [1]}), markdown="")
+
+    for name in ("slow-1", "slow-2"):
+        monkeypatch.setitem(experiments._REGISTRY, name, experiments.Experiment(name, "T", slow))
+    assert main(["reproduce", "slow-1", "slow-2", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err
+    seconds = [float(s) for s in re.findall(r"edmas: slow-\d: done in ([0-9.]+) s", err)]
+    assert len(seconds) == 2 and all(0.2 <= s < 5 for s in seconds), err
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert report.count(": T (0 s)\n") == 2 and "with `edmas reproduce slow-1 slow-2` in 0 s." in report
+
+
+def test_report_durations_read_in_minutes_past_one():
+    from analysis.report import _duration
+
+    assert [_duration(s) for s in (0.4, 42.4, 59.6, 185.2, 3600.0)] == [
+        "0 s", "42 s", "1 min 00 s", "3 min 05 s", "60 min 00 s"]
 
 
 def test_the_parser_imports_no_simulation_code():
