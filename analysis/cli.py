@@ -530,9 +530,9 @@ def _run(args: argparse.Namespace) -> int:
             raise _out_error(args.out, exc) from None
     failed = int((rows["error"] != "").sum())
     ok = rows.loc[rows["error"] == "", metrics[0]]
-    sem = ok.std(ddof=1) / math.sqrt(len(ok)) if len(ok) > 1 else float("nan")
-    _say(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded; "
-         f"{metrics[0]} mean {ok.mean():.6g} (standard error {sem:.3g})")
+    sem = f"{ok.std(ddof=1) / math.sqrt(len(ok)):.3g}" if len(ok) > 1 else "n/a with one"
+    mean = f"; {metrics[0]} mean {ok.mean():.6g} (standard error {sem})" if len(ok) else ""
+    _say(f"{out_csv}: {len(ok)} of {len(rows)} replications succeeded{mean}")
     if failed:
         print(f"edmas: {failed} of {len(rows)} replications failed; see the error column of "
               f"{out_csv}", file=sys.stderr)

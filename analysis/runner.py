@@ -209,8 +209,9 @@ def load_finished(
 ) -> dict[int, Row]:
     """Successful rows of an existing ``out_csv`` that this batch can keep, by replication index.
 
-    A row is kept if its index is in range, its seed equals ``seeds[index]`` and its ``error`` is
-    empty. A trailing line without a newline (a write cut short) is ignored. Raises
+    A row is kept if its index is in range, its seed equals ``seeds[index]``, its ``error`` is
+    empty and its metrics are finite numbers. A trailing line without a newline (a write cut
+    short) is ignored. Raises
     :class:`RunnerError` on a header or ``config`` mismatch.
     """
     out_csv = Path(out_csv)
@@ -388,19 +389,22 @@ def _kill_workers(pool: cf.ProcessPoolExecutor) -> None:
 
 def _row(k: int, seed: int, metrics: Sequence[str], values: Mapping[str, float] | None,
          wall: float, error: str) -> Row:
-    """One record; a result missing a metric (or not a number) becomes an error row."""
+    """One record; a result missing a metric (or one not a finite number) becomes an error
+    row."""
     row: Row = {"replication": k, "seed": seed, "wall_time_s": wall, "error": error}
     measured: dict[str, int | float | None] = dict.fromkeys(metrics)
     if values is not None and not error:
         try:
-            measured = {m: _number(values[m]) for m in metrics}
+            measured = {m: _metric(values, m) for m in metrics}
         except (KeyError, TypeError, ValueError) as exc:
             row["error"] = _describe(exc)
     return row | measured
 
 
 def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) -> Row | None:
-    """A row read back from the CSV, or None if it is malformed."""
+    """A row read back from the CSV, or None if it is malformed (a cell that is not a finite
+    number, or a row without an error whose metrics are not all there: a file edited by hand
+    or cut short)."""
     if len(cells) != len(header):
         return None
     raw = dict(zip(header, cells))
@@ -411,21 +415,36 @@ def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) 
     except ValueError:
         return None
     row["error"] = raw["error"]
+    if not row["error"] and any(row[m] is None for m in metrics):
+        return None
     return row
+
+
+def _metric(values: Mapping[str, Any], name: str) -> int | float:
+    """``values[name]`` as :func:`_number` reads it; its error names the metric."""
+    value = values[name]
+    try:
+        return _number(value)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{name}: {exc}") from None
 
 
 def _number(value: Any) -> int | float:
     """A metric's value: an integer (a count, a bool, numpy's integers, an integer cell) stays
     an integer, so that ``runs.csv`` says 12, not 12.0; anything else is a float. Raises
-    TypeError or ValueError if it is not a number."""
+    TypeError or ValueError if it is not a number, ValueError if it is nan or infinite (a mean
+    over the rows would be too, and an empty cell means a missing value)."""
     if isinstance(value, numbers.Integral):
         return int(value)
     if isinstance(value, str):
         try:
             return int(value)
         except ValueError:
-            return float(value)
-    return float(value)
+            pass
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"not a finite number: {number!r}")
+    return number
 
 
 def _format(value: Any) -> str:

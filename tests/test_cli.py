@@ -438,6 +438,23 @@ def test_run_serial_and_two_jobs_give_identical_rows(tmp_path, random_mission, c
                                         "wall_time_s", "error"]
 
 
+def test_run_summary_has_no_standard_error_of_one_and_no_mean_of_none(tmp_path, tiny, capsys,
+                                                                      monkeypatch):
+    out = tmp_path / "one"
+    assert main(["run", str(tiny), "--replications", "1", "--jobs", "1", "--out", str(out)]) == 0
+    J = float(next(csv.DictReader((out / "runs.csv").read_text().splitlines()))["J"])
+    assert capsys.readouterr().out == (f"{out / 'runs.csv'}: 1 of 1 replications succeeded; "
+                                       f"J mean {J:.6g} (standard error n/a with one)\n")
+
+    def broken(seed, **kwargs):
+        raise RuntimeError("broken")
+
+    monkeypatch.setattr("analysis.cli.replication_metrics", broken)
+    out = tmp_path / "none"
+    assert main(["run", str(tiny), "--replications", "2", "--jobs", "1", "--out", str(out)]) == 1
+    assert capsys.readouterr().out == f"{out / 'runs.csv'}: 0 of 2 replications succeeded\n"
+
+
 def test_run_resumes_and_refuses_another_mission(tmp_path, tiny, capsys):
     out = tmp_path / "out"
     assert main(["run", str(tiny), "--replications", "2", "--jobs", "1", "--out", str(out)]) == 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -63,6 +64,36 @@ def test_floats_are_written_exactly(tmp_path):
     with open(tmp_path / "runs.csv", newline="") as fh:
         record = next(csv.DictReader(fh))
     assert float(record["J"]) == toy(0)["J"] == rows["J"][0]
+
+
+def test_a_non_finite_metric_is_an_error_row_naming_it(tmp_path):
+    """A mean over the rows would be nan or inf too, and an empty cell means a missing value."""
+    rows = run_replications(lambda seed: {"J": 1.0, "J1": [math.nan, math.inf][seed], "J2": 2},
+                            [0, 1], tmp_path / "runs.csv", METRICS, progress=False)
+    assert list(rows["error"]) == ["ValueError: J1: not a finite number: nan",
+                                   "ValueError: J1: not a finite number: inf"]
+
+
+@pytest.mark.parametrize("cell", ["", "nan", "inf", "-inf", "x"])
+def test_resume_redoes_a_row_whose_metric_was_emptied_or_made_non_finite(tmp_path, cell):
+    """A row edited by hand (a metric emptied, or nan or inf put in) with no error is neither a
+    success nor a failure: it is redone, so that the successes are the rows averaged."""
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0, 1, 2], out, METRICS, progress=False)
+    lines = out.read_text().splitlines(keepends=True)
+    cells = lines[1].split(",")
+    cells[2] = cell  # row 0's J
+    lines[1] = ",".join(cells)
+    out.write_text("".join(lines))
+    calls = []
+
+    def counting(seed: int) -> dict[str, float]:
+        calls.append(seed)
+        return toy(seed)
+
+    rows = run_replications(counting, [0, 1, 2], out, METRICS, progress=False)
+    assert calls == [0]
+    assert rows["J"][0] == toy(0)["J"] and (rows["error"] == "").all()
 
 
 def counts(seed: int) -> dict[str, object]:
