@@ -757,15 +757,20 @@ def _check_out(out: Path) -> None:
     """Refuse an output path that cannot become a writable folder, before writing anything.
     The permission check is only a fast early answer (root passes it everywhere, /proc
     included): the writes themselves are checked by :func:`_staged` and ``_run``."""
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a folder")
-    ancestor = out
-    while not ancestor.exists():
-        ancestor = ancestor.parent
+    try:  # a folder without search permission, a name too long: stat itself fails
+        if out.is_symlink() and not out.exists():
+            raise UsageError(f"--out: cannot write {out} (a symbolic link to nothing)")
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out: {out} exists and is not a folder")
+        ancestor = out
+        while not ancestor.exists():
+            ancestor = ancestor.parent
+    except OSError as exc:
+        raise _out_error(out, exc) from None
     if not ancestor.is_dir():
         raise UsageError(f"--out: {ancestor} is not a folder")
     if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise UsageError(f"--out: {ancestor} is not writable")
+        raise UsageError(f"--out: cannot write {out} ({ancestor} is not writable)")
 
 
 @contextmanager

@@ -8,6 +8,7 @@ the same bytes for the same run.
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -122,8 +123,12 @@ def _figure(size: tuple[float, float]) -> Figure:
 
 
 def _save(fig: Figure, path: Path) -> None:
-    """Write PNG without a software stamp, so the bytes depend only on the drawing."""
-    fig.savefig(path, dpi=120, metadata={"Software": None})
+    """Write PNG without a software stamp, so the bytes depend only on the drawing. A
+    character of a mission's name that the font lacks (CJK, a control character) is drawn as a
+    box without matplotlib's two-line warning per character: the name is a title, not data."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", r"Glyph \d+ .*missing from font", UserWarning)
+        fig.savefig(path, dpi=120, metadata={"Software": None})
 
 
 def plot_convergence(history: Any, path: Path, title: str = "") -> None:

@@ -614,9 +614,9 @@ def load_mission(path: str | os.PathLike[str]) -> MissionSpec | MrcpMissionSpec:
     if not os.fspath(path):
         raise MissionError("MISSION.toml", "the path is empty")
     file = Path(path)
-    if file.exists() and not file.is_file():  # a folder, or a pipe that would block the read
-        raise MissionError(str(file), "not a file")
     try:
+        if file.exists() and not file.is_file():  # a folder, or a pipe that would block the read
+            raise MissionError(str(file), "not a file")
         text = file.read_bytes().decode("utf-8-sig")
     except FileNotFoundError:
         raise MissionError(str(file), "no such file") from None
@@ -634,7 +634,9 @@ def load_mission(path: str | os.PathLike[str]) -> MissionSpec | MrcpMissionSpec:
             raise MissionError(str(file), f"invalid TOML: {message}") from None
         raise MissionError(f"{file}:{location[1]}:{location[2]}",
                            f"invalid TOML: {message[:location.start()]}") from None
-    data.setdefault("name", file.stem)
+    # a file name's undecodable bytes (os.fsdecode keeps them as surrogates, which JSON and
+    # the plots' text cannot hold) become U+FFFD in the name
+    data.setdefault("name", os.fsencode(file.stem).decode("utf-8", "replace"))
     return mission_from_dict(data)
 
 

@@ -142,6 +142,33 @@ def test_out_must_not_be_a_file(tmp_path, capsys, tiny):
     one_error_line(capsys, "--out")
 
 
+@pytest.mark.parametrize("command", ["simulate", "run", "optimize"])
+def test_paths_that_cannot_even_be_looked_up_are_one_line(tmp_path, capsys, tiny, command):
+    """A name over 255 bytes (or, for a user, a folder without search permission) makes stat
+    itself fail: for the mission it is a file that cannot be read, for --out one that cannot
+    be written; a dangling symbolic link as --out says so."""
+    extra = {"run": ["--replications", "1"], "optimize": ["--family", "ellipse"]}.get(command, [])
+    long = "a" * 300
+    assert main([command, str(tiny), "--out", str(tmp_path / long), *extra]) == 2
+    one_error_line(capsys, "--out: cannot write", "File name too long")
+    assert main([command, str(tmp_path / f"{long}.toml"), "--out", str(tmp_path / "o"), *extra]) == 2
+    one_error_line(capsys, "cannot read", "File name too long")
+    (tmp_path / "dangling").symlink_to(tmp_path / "missing")
+    assert main([command, str(tiny), "--out", str(tmp_path / "dangling"), *extra]) == 2
+    one_error_line(capsys, "--out: cannot write", "a symbolic link to nothing")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "tiny.toml"]
+
+
+def test_a_file_name_that_is_not_utf8_names_the_mission_with_replacement_marks(tmp_path, tiny):
+    """The name defaults to the file's stem; its undecodable bytes (kept by Python as
+    surrogates, which JSON and matplotlib's text refuse) become U+FFFD."""
+    path = os.path.join(os.fsencode(tmp_path), b"caf\xe9.toml")
+    with open(path, "wb") as fh:
+        fh.write(TINY.replace('name = "tiny"\n', "").encode())
+    simulate_into(os.fsdecode(path), tmp_path / "out")
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["mission"] == "caf\ufffd"
+
+
 def test_the_horizon_itself_is_a_valid_dt(tmp_path, tiny):
     """The largest --dt: one step over the whole horizon (a longer one is refused above)."""
     simulate_into(tiny, tmp_path / "out", "--engine", "time", "--dt", "12")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,6 +32,17 @@ def test_harvesting_figures_draw_a_math_like_name_as_text(name, tmp_path):
                             "J2": [0.5, 0.3]})
     plot_convergence(history, tmp_path / "c.png", title=name)
     assert all((tmp_path / f).stat().st_size > 0 for f in ("t.png", "q.png", "c.png"))
+
+
+@pytest.mark.parametrize("name", ["\u65e5\u672c \u0001 mission"])
+def test_a_name_with_characters_the_font_lacks_draws_without_warnings(name, tmp_path):
+    """CJK and control characters are boxes in the title, without matplotlib's warning per
+    character on stderr (a successful simulate printed them)."""
+    result = simulate(replace(load_mission(EXAMPLES / "case-i.toml"), name=name), seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_trajectories(result, tmp_path / "t.png")
+    assert (tmp_path / "t.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("name", NAMES)
