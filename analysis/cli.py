@@ -13,6 +13,7 @@ them, so ``edmas list`` is instant.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import functools
 import hashlib
@@ -225,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "write one row per replication to --out/runs.csv (resumable).")
     _mission_args(run)
     run.add_argument("--replications", required=True, metavar="N",
-                     type=_bounded(int, lambda n: 1 <= n <= MAX_REPLICATIONS,
+                     type=_bounded(_int, lambda n: 1 <= n <= MAX_REPLICATIONS,
                                    f"an integer in 1..{MAX_REPLICATIONS}"),
                      help=f"number of replications, at most {MAX_REPLICATIONS}")
     run.add_argument("--jobs", type=_positive_int, metavar="K",
@@ -395,8 +396,9 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
     and one instance (built here, so that a bad option is a :class:`UsageError` before any
     run)."""
     if args.engine != "event" or args.dt is not None:
-        raise UsageError("--engine: mrcp missions run on the event engine (a time-driven "
-                         "controller is --replan time --period P)")
+        flag = "--engine" if args.engine != "event" else "--dt"
+        raise UsageError(f"{flag}: mrcp missions run on the event engine, with no time step (a "
+                         "time-driven controller is --replan time --period P)")
     if args.period is not None:  # how --period goes with --replan is the controller's to check
         _check_period(args.period, mission)
     from policies import make_policy, policy_names
@@ -425,6 +427,16 @@ def _mrcp_controller(args: argparse.Namespace, mission: Any) -> tuple[str, dict[
     except (Exception, SystemExit) as exc:  # noqa: BLE001 -- a plug-in's factory failing its way
         raise UsageError(f"--policy {name}: its factory failed: {_failure(exc)}") from None
     return name, params, policy
+
+
+def _settings(policy: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """What a resume compares of a controller: its whole parameter set if it keeps one as a
+    dataclass in ``params`` (the CRH: ``--lookahead 1`` spelt out is the default controller),
+    else the options given (a plug-in's defaults are its own)."""
+    settings = getattr(policy, "params", None)
+    if dataclasses.is_dataclass(settings) and not isinstance(settings, type):
+        return dataclasses.asdict(settings)
+    return params
 
 
 def _policy_problem(name: str, exc: ValueError) -> str:
@@ -492,9 +504,9 @@ def _run(args: argparse.Namespace) -> int:
     if mission.kind == "mrcp":
         from policies import policy_factory
 
-        name, params, _ = _mrcp_controller(args, mission)
+        name, params, policy = _mrcp_controller(args, mission)
         metrics = MRCP_METRICS
-        config.update(kind="mrcp", policy=name, params=params)
+        config.update(kind="mrcp", policy=name, params=_settings(policy, params))
         # the factory itself, not its name: a worker process knows only the built-in and
         # installed policies, not those registered in this one
         fn = functools.partial(mrcp_replication_metrics, mission=mission,
@@ -666,7 +678,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     names = list(dict.fromkeys(args.names)) or known
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise UsageError(f"{unknown[0]}: unknown experiment; known: {', '.join(known)}")
+        raise UsageError(f"{unknown[0] or repr('')}: unknown experiment; known: {', '.join(known)}")
     try:
         for name in names:
             experiments.get(name).check_inputs()

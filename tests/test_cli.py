@@ -119,10 +119,11 @@ def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, c
     (["simulate", "", "--out", "{o}"], "MISSION.toml: must not be empty"),  # was "." (the cwd)
     (["simulate", "{d}", "--out", "{o}"], "not a file"),
     (["run", "{m}", "--out", "{o}", "--replications", "-3"], "--replications"),
-    (["run", "{m}", "--out", "{o}", "--replications", "x"], "--replications"),
+    (["run", "{m}", "--out", "{o}", "--replications", "2.0"], "--replications: not an integer: '2.0'"),
     (["run", "{m}", "--out", "{o}", "--replications", "2", "--jobs", "0"], "--jobs"),
     (["run", "{m}", "--out", "{o}"], "--replications"),
     (["reproduce", "no-such-experiment", "--out", "{o}"], "case-i, case-ii, case-iii"),
+    (["reproduce", "", "--out", "{o}"], "error: '': unknown experiment"),
     (["frobnicate"], "COMMAND"),
     ([], "COMMAND"),
 ])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import pandas as pd
@@ -11,7 +12,7 @@ import pytest
 from analysis.cli import main
 from models.mission import load_mission
 from models.mrcp import run_mrcp
-from policies.crh import Crh
+from policies.crh import Crh, CrhParams
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mrcp-random.toml"
 
@@ -110,6 +111,7 @@ def test_a_period_under_the_shortest_alarm_is_refused(tmp_path, capsys):
     (["--tree", "leaves"], "--tree: invalid choice: 'leaves'"),
     (["--sensed", "later"], "--sensed: invalid choice: 'later'"),
     (["--engine", "time", "--dt", "1"], "--engine: mrcp missions run on the event engine"),
+    (["--dt", "1"], "--dt: mrcp missions run on the event engine"),
 ])
 @pytest.mark.parametrize("command", [["simulate"], ["run", "--replications", "2"]])
 def test_bad_crh_options_exit_2_and_write_nothing(tmp_path, capsys, command, args, message):
@@ -145,10 +147,13 @@ def test_run_replicates_an_mrcp_mission_with_its_controller(tmp_path, capsys):
             summary["collected"], summary["targets"], summary["replans"])
     assert rows["targets"].nunique() > 1  # the arrivals come from the seed
     config = json.loads((out / "runs.json").read_text())
-    assert (config["policy"], config["params"]) == ("crh", {"lookahead": 2})
+    assert (config["policy"], config["params"]) == ("crh", asdict(CrhParams(lookahead=2)))
     assert "total_reward mean" in capsys.readouterr().out
     assert main(args[:-1] + ["3"]) == 2
     assert "another configuration" in capsys.readouterr().err
+    before = (out / "runs.csv").read_text()
+    assert main([*args, "--gamma", "0", "--policy", "crh"]) == 0  # defaults spelt out: the same
+    assert (out / "runs.csv").read_text() == before
 
 
 def test_table_2_1_is_registered(capsys):
