@@ -595,7 +595,6 @@ def _optimize(args: argparse.Namespace) -> int:
     """``optimize``: start curves of ``--family``, gradient descent, then one final run of the
     best mission (its seed: the base seed, written into optimized.toml so that ``simulate``
     replays it)."""
-    import dataclasses
     import time
 
     mission = _load_mission(args.mission)
@@ -607,7 +606,12 @@ def _optimize(args: argparse.Namespace) -> int:
         raise UsageError("--ellipses: only applies to --family ellipses")
     seed = _seed(args.seed, mission)
     from models.mission import MissionError
-    from policies.optimize import DEFAULT_AIM, optimize, search_ellipses, starting_mission
+    from policies.optimize import (DEFAULT_AIM, is_stochastic, optimize, search_ellipses,
+                                   starting_mission)
+
+    if args.reject and is_stochastic(mission):
+        raise UsageError("--reject: applies to deterministic inflow only (with this mission's "
+                         "random inflow one sample path's J is noise, so nothing is rejected)")
 
     search = args.ellipses == "auto"
     count = 1 if search or args.ellipses is None else args.ellipses

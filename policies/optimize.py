@@ -143,7 +143,8 @@ def optimize(
     inflow only). ``exact`` and ``sweep`` choose the IPA estimator's form and direction
     (:func:`policies.ipa.simulate_with_gradient`). ``progress`` is called with each history
     row as it is recorded.
-    Raises ValueError if no agent flies a curve or a parameter is out of range."""
+    Raises ValueError if no agent flies a curve, a parameter is out of range, or ``reject`` is
+    asked for with random inflow."""
     if iterations < 1:
         raise ValueError(f"iterations: must be >= 1, got {iterations}")
     if not (step > 0 and decay > 0 and tol >= 0 and window >= 1 and min_axis > 0):
@@ -153,6 +154,9 @@ def optimize(
         raise ValueError("agents: no agent flies an ellipse or a Fourier curve (nothing to optimize)")
     base_seed = (mission.seed if mission.seed is not None else 0) if seed is None else int(seed)
     stochastic = is_stochastic(mission)
+    if reject and stochastic:
+        raise ValueError("reject: applies to deterministic inflow only (one sample path's J is "
+                         "noise with random inflow)")
     L = space_size(mission)
     axes = ellipse_mask(mission)
     current = validate(mission)
@@ -172,10 +176,10 @@ def optimize(
         rows.append(row)
         thetas.append(np.array(theta))
         if s["J"] < best[0]:
-            if l > 0 and reject and not stochastic:  # an improving move: the step grows back
+            if l > 0 and reject:  # an improving move: the step grows back
                 scale = min(1.0, 2.0 * scale)
             best = (float(s["J"]), l, current, theta, grad)
-        elif reject and not stochastic:  # back to the best iterate, half the step from there
+        elif reject:  # back to the best iterate, half the step from there
             _, _, current, theta, grad = best
             norm = float(np.linalg.norm(grad))
             scale *= 0.5

@@ -137,6 +137,8 @@ def test_stochastic_inflow_uses_a_fresh_sample_path_per_iteration():
     start = starting_mission(small(targets=targets, horizon=5.0), "ellipse")
     result = optimize(start, iterations=3, tol=0.0, seed=10)
     assert list(result.history["seed"]) == [10, 11, 12]
+    with pytest.raises(ValueError, match="^reject: applies to deterministic inflow only"):
+        optimize(start, iterations=3, reject=True)  # one sample path's J is noise: it was ignored
 
 
 def test_starting_curves_are_valid_for_the_example_missions():
@@ -193,6 +195,14 @@ def test_optimize_cli_reject_matches_the_api(tmp_path, capsys):
     schedule = 0.3 / (1.0 + np.arange(len(got)) / 10.0)
     assert (got["nu"] < schedule - 1e-12).any()  # the flag acted: some iterate was rejected
     capsys.readouterr()
+    poisson = tmp_path / "poisson.toml"
+    poisson.write_text(TOML.replace('kind = "constant"', 'kind = "poisson"', 1))
+    assert 'kind = "poisson"' in poisson.read_text()
+    assert main(["optimize", str(poisson), "--family", "ellipse", "--reject", "--out",
+                 str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("edmas: error: --reject: applies to deterministic inflow only") and err.count("\n") == 1
+    assert not (tmp_path / "never").exists()
 
 
 def test_optimize_cli_writes_a_mission_that_simulate_replays(tmp_path, capsys):
