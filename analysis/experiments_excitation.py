@@ -1,6 +1,6 @@
 """Chapter 3 event excitation: ``figure-3.5`` (Case 1) and ``figure-3.6`` (Case 2), Section 3.4.
 
-A collection mission scored by P3.1 (3.25), J = J1, gives an IPA gradient that is exactly zero
+A collection mission scored by P3.1 (3.42), J = J1, gives an IPA gradient that is exactly zero
 when the trajectory excites no event (Proposition 3.1: X'_i only jumps at events), so gradient
 descent stalls. P3.2 (3.59) adds the potential term (3.46)-(3.48) (our J4, normalized as in
 Chapter 4), whose gradient is nonzero everywhere and moves the trajectories until they excite
@@ -40,7 +40,8 @@ THESIS = {  # Section 3.4: J1*, J* (P3.2) and the convex-hull tour's J1
     "figure-3.6": {"P3.2": (0.1004, 0.2979)},
 }
 COLUMNS = ("run", "objective", "iterations", "stopped", "grad_norm_start", "theta_moved",
-           "events_start", "targets_visited", "J", "J1", "J4", "thesis_J1", "thesis_J")
+           "events_start", "targets_visited", "J", "J1", "J1_never_visited", "J4", "thesis_J1",
+           "thesis_J")
 
 
 def with_objective(mission: Any, objective: str) -> Any:
@@ -71,6 +72,22 @@ def visited(result: Any) -> int:
     return int((result.system.Z.sum(axis=1) > 0.0).sum())
 
 
+def never_visited_J1(result: Any) -> float:
+    """The part of J1 made by the targets no agent collected from: with constant inflow their
+    X_i(t) = X_i(0) + sigma_i t ((3.23) with p = 0), so each adds alpha_i (X_i(0) + sigma_i T / 2)
+    / M_X to J1 (normalized as in Section 4.1.7). The descent cannot lower it without events."""
+    from models.objective import normalizers
+
+    mission = result.mission
+    if any(t.arrival.kind != "constant" for t in mission.targets):
+        raise ValueError("arrival: never_visited_J1 needs constant inflow")
+    never = result.system.Z.sum(axis=1) <= 0.0
+    T = mission.horizon
+    part = sum(t.weight * (t.initial + t.arrival.rate * T / 2.0)
+               for t, missed in zip(mission.targets, never) if missed)
+    return float(part / normalizers(mission).M_X)
+
+
 def _row(label: str, run: Any, reference: tuple[float, float]) -> dict[str, Any]:
     """One table row from an :class:`analysis.experiments_optimized.OptimizedRun`."""
     result, final = run.optimized, run.final
@@ -80,7 +97,8 @@ def _row(label: str, run: Any, reference: tuple[float, float]) -> dict[str, Any]
             "stopped": result.stopped, "grad_norm_start": float(history["grad_norm"].iloc[0]),
             "theta_moved": float(np.linalg.norm(result.theta - result.thetas[0])),
             "events_start": _start_events(result), "targets_visited": visited(final),
-            "J": float(summary["J"]), "J1": float(summary["J1"]), "J4": float(summary["J4"]),
+            "J": float(summary["J"]), "J1": float(summary["J1"]),
+            "J1_never_visited": never_visited_J1(final), "J4": float(summary["J4"]),
             "thesis_J1": reference[0], "thesis_J": reference[1]}
 
 
@@ -172,7 +190,8 @@ def figure_3_5(out_dir: Path, quick: bool) -> ExperimentOutput:
             "stopped": "not optimized", "events_start": int(sum(
                 tour.summary["event_counts"].get(k, 0) for k in ("delta0", "delta+"))),
             "targets_visited": visited(tour), "J": float(tour.summary["J"]),
-            "J1": float(tour.summary["J1"]), "J4": float(tour.summary["J4"]),
+            "J1": float(tour.summary["J1"]), "J1_never_visited": never_visited_J1(tour),
+            "J4": float(tour.summary["J4"]),
             "thesis_J1": THESIS["figure-3.5"]["hull"][0],
             "thesis_J": THESIS["figure-3.5"]["hull"][1]}
     table = pd.concat([table, pd.DataFrame([hull])], ignore_index=True)[list(COLUMNS)]
@@ -214,9 +233,14 @@ excitation only from starts whose way to that minimum crosses target ranges.
           "(thesis Figure 3.6, Section 3.4)", examples=("chapter3-case2.toml",))
 def figure_3_6(out_dir: Path, quick: bool) -> ExperimentOutput:
     """Thesis Section 3.4, Case 2. ``quick``: :data:`QUICK_ITERATIONS` iterations per run."""
-    table, figures, _, _ = _case("figure-3.6", "chapter3-case2.toml", quick, out_dir, {})
+    table, figures, mission, _ = _case("figure-3.6", "chapter3-case2.toml", quick, out_dir, {})
     p32 = table.iloc[1]
     compared = "higher" if p32["J1"] > 0.1004 else "at or below it"
+    missed = mission.M - int(p32["targets_visited"])
+    never = (f"{missed} of the {mission.M} targets are never visited by it: their data grow as "
+             f"sigma t all along and alone make {p32['J1_never_visited']:.4f} of its J1* (column "
+             "`J1_never_visited`), which no step lowers until a trajectory reaches them. "
+             if missed else "")
     body = f"""\
 Mission `examples/chapter3-case2.toml`: 2 agents, 7 targets drawn uniformly on [1, 9]^2 with a
 fixed seed, sigma = 0.5, mu = 10, r = 0.5, T = 50, elliptical trajectories (4.72). Start: one
@@ -227,7 +251,8 @@ at most.
 
 {_notes(table)}
 
-The thesis reaches J1* = 0.1004; ours ({p32["J1"]:.4f}) is {compared}. With mu = 10 a pass through a target's centre
+The thesis reaches J1* = 0.1004, its trajectories covering all targets; ours ({p32["J1"]:.4f}) is
+{compared}. {never}With mu = 10 a pass through a target's centre
 collects at most mu r = {10 * 0.5:g} units, so the trajectories must pass close to the centres
 and often; our local descent from these starts ends at a different local optimum, and our
 layout is not the thesis's. The thesis's TPBVP refinement (J1* = 0.0991) is out of scope.

@@ -35,7 +35,7 @@ radial extent of the triangle is Lambda(theta) = h / cos(theta - theta_n) (Figur
            = L^(m+2) / ((m+2) r)                          if L <= r,
            = L^(m+1)/(m+1) - r^(m+1) / ((m+1)(m+2))       if L >= r.
 
-The thesis evaluates the same integral for m = 0 in (3.52)-(3.57) but drops the polar area
+The thesis evaluates the same integral for m = 0 in (3.51)-(3.57) but drops the polar area
 element rho (its disk result 2 pi (1 + log(Lambda/r_i)) is int dtheta int drho / max(rho, r));
 the true area integral over a disk of radius Lambda is 2 pi (Lambda - r/2), which is what
 this module computes (the constants c_i of Proposition 3.2 are still positive, so the

@@ -597,7 +597,8 @@ def mission_from_dict(data: Mapping[str, Any]) -> MissionSpec | MrcpMissionSpec:
 
 
 def _objective(table: Mapping[str, Any], kind: str) -> str:
-    """The collection objective, P3.1 (3.25) or P3.2 (3.59); a harvesting mission always
+    """The collection objective, P3.1 ((3.25), over Theta (3.42)) or P3.2
+    ((3.58), over Theta (3.59)); a harvesting mission always
     optimizes P4.2, so the key is an error there."""
     if "objective" not in table:
         return MissionSpec.objective

@@ -21,8 +21,8 @@ MAX_SEQUENCE_ELLIPSES = 50
 """Ellipses of one agent's sequence (Section 4.3) at most: each adds its lap tables."""
 
 COLLECTION_OBJECTIVES = ("P3.1", "P3.2")
-"""Objectives of a collection mission (Chapter 3): P3.1 (3.25) scores J1 alone, P3.2 (3.59)
-adds the potential term (3.48), our J4."""
+"""Objectives of a collection mission (Chapter 3): P3.1 ((3.25), over Theta (3.42)) scores J1
+alone, P3.2 ((3.58), over Theta (3.59)) adds the potential term (3.48), our J4."""
 
 
 @dataclass(frozen=True)

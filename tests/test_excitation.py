@@ -178,6 +178,11 @@ def test_figure_3_5_quick_columns(tmp_path: Path) -> None:
     assert p31["grad_norm_start"] == 0.0 and p31["events_start"] == 0
     assert table.iloc[1]["grad_norm_start"] > 0.0 and table.iloc[1]["theta_moved"] > 0.0
     assert table.iloc[3]["targets_visited"] == 7
+    # J1 of the never-visited targets in closed form: all of P3.1's J1 (no event: exactly
+    # sigma t at every target), nothing of the hull tour's, part of the others'
+    assert p31["J1_never_visited"] == pytest.approx(p31["J1"], rel=1e-9)
+    assert table.iloc[3]["J1_never_visited"] == 0.0
+    assert (table["J1_never_visited"] <= table["J1"] * (1 + 1e-9)).all()
     assert (table["thesis_J1"].dropna().tolist()) == [0.0859, 0.0739]
     assert (tmp_path / "figure-3.5.md").is_file()
     assert all((tmp_path / f).is_file() for f in out.figures)
