@@ -258,6 +258,18 @@ ADAPTIVE_GROWTH = 50  # and at most this many times the rule's panels (a noisy i
 RESOLUTION = 1e-10  # panels are not refined below this fraction of max(1, |t|): their nodes see rounding
 
 
+def graded_points(point: float, width: float, reach: float) -> np.ndarray:
+    """Cuts for a feature of ``width`` at ``point`` (e.g. a branch point at point +- i width):
+    the point and, on both sides, offsets reach * 0.15^k down to the first below the width (not
+    below :data:`RESOLUTION` of the time): each panel they make lies 0.15 / 0.85 of its width
+    from the point, and the innermost are no wider than the feature, so the Gauss rule converges
+    geometrically on every one."""
+    width = max(width, RESOLUTION * max(1.0, abs(point)))
+    L = 0 if width >= reach else int(np.ceil(np.log(width / reach) / np.log(GRADING_RATIO)))
+    offsets = reach * GRADING_RATIO ** np.arange(L + 1)
+    return np.concatenate(([point], point - offsets, point + offsets))
+
+
 def _refill(edges0: np.ndarray, vals0: np.ndarray, edges: np.ndarray, f: Callable[[np.ndarray], np.ndarray],
             order: int) -> np.ndarray:
     """Node values on the panels of ``edges`` (a refinement of ``edges0``): kept from ``vals0``
@@ -332,9 +344,7 @@ def adaptive_panels(
     smallest = RESOLUTION * max(1.0, abs(a), abs(b))
     extra = np.asarray(cuts, float)
     if point is not None:
-        L = 0 if width >= reach else int(np.ceil(np.log(max(width, smallest) / reach) / np.log(GRADING_RATIO)))
-        offsets = reach * GRADING_RATIO ** np.arange(max(L, 0) + 1)
-        extra = np.concatenate((extra, [point], point - offsets, point + offsets))
+        extra = np.concatenate((extra, graded_points(point, max(width, smallest), reach)))
     extra = extra[(extra > a) & (extra < b)]
     bad = _unresolved(vals0, order, tol) & (np.diff(edges0) > smallest)
     if extra.size == 0 and not bad.any():

@@ -69,16 +69,31 @@ def _leg_intervals(T0: np.ndarray, T1: np.ndarray, P0: np.ndarray, U: np.ndarray
     return np.maximum(np.maximum(lo, T0), t0), np.minimum(np.minimum(hi, T1), t1)
 
 
-def _sampled_distance_integral(motion: Motion, w: np.ndarray, a: float, ts: np.ndarray, step: float,
-                               cuts: np.ndarray) -> np.ndarray:
+CLOSE_PASS = 2.0
+"""In steps of flight: a closer pass by w is graded towards its closest approach (below)."""
+
+
+def _sampled_distance_integral(motion: CurveMotion | EllipseSequenceMotion, w: np.ndarray, a: float, ts: np.ndarray,
+                               step: float, cuts: np.ndarray) -> np.ndarray:
     """The integrals of |s(u) - w| from a to each of ``ts`` by Gauss-Legendre on the gaps of
-    ``ts``, a grid of ``step`` and the ``cuts`` where the velocity jumps (smooth on each gap)."""
+    ``ts``, a grid of ``step`` and the ``cuts`` where the velocity jumps (smooth on each gap).
+
+    Near a closest approach at t_c, at distance delta, d(t) ~ sqrt(delta^2 + v^2 (t - t_c)^2)
+    has branch points at t_c +- i delta / v, so Gauss-Legendre on a gap much wider than
+    delta / v converges slowly (~1e-5 of the integral for a pass 1e-3 from w). So every pass
+    within CLOSE_PASS steps' flight of w (:meth:`close_passes`, also just outside [a, max ts]:
+    its branch points reach in) is cut at t_c and graded towards it down to delta / v
+    (:func:`des.quadrature.graded_points`)."""
     ts = np.asarray(ts, dtype=float)
     if ts.size == 0:
         return ts
     top = float(ts.max())
     grid = np.arange(a + step, top, step) if top > a + step else np.empty(0)
-    pts = np.concatenate((ts, grid, cuts))
+    times, delta = motion.close_passes(w, a - step, top + step)
+    close = delta < CLOSE_PASS * motion.speed * step
+    graded = [quadrature.graded_points(t, d / motion.speed, step) for t, d in zip(times[close], delta[close])]
+    passes = np.concatenate(graded) if graded else np.empty(0)
+    pts = np.concatenate((ts, grid, cuts, passes[(passes > a) & (passes < top)]))
     vals = quadrature.cumulative(lambda t: np.linalg.norm(motion.position(t) - w, axis=-1), a, pts)
     return vals[: ts.size]
 
@@ -588,6 +603,33 @@ class CurveMotion(Motion):
         if not self.length > 0.0:
             raise ValueError("motion: the curve has zero length")
         self.lap_time = self.length / self.speed
+        self._passes: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def _lap_passes(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The times within a lap at which |x(rho) - w| has a local minimum, and the distances
+        there: the roots of g = (x - w) . x_rho, a trigonometric polynomial of degree 2K (as
+        |x - w|^2 in :meth:`intervals`), where g turns from - to +. Cached per w."""
+        key = (float(w[0]), float(w[1]))
+        if key not in self._passes:
+            n = 4 * self.shape.degree + 1
+            rho = np.arange(n) * self.shape.period / n
+            g = np.einsum("nk,nk->n", self.shape.point(rho) - w, self.shape.tangent(rho))
+            roots = trig_roots(trig_coefficients(g), period=self.shape.period)
+            if roots.size:
+                mids = 0.5 * (roots + np.append(roots[1:], roots[0] + self.shape.period))
+                gm = np.einsum("nk,nk->n", self.shape.point(mids) - w, self.shape.tangent(mids))
+                roots = roots[(np.roll(gm, 1) < 0.0) & (gm > 0.0)]
+            self._passes[key] = (self._arc_to(roots) / self.speed,
+                                 np.linalg.norm(self.shape.point(roots) - w, axis=-1))
+        return self._passes[key]
+
+    def close_passes(self, w: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        """The times in [t0, t1] at which |s(t) - w| has a local minimum, and the distances."""
+        times, delta = self._lap_passes(w)
+        laps = np.arange(np.floor(t0 / self.lap_time), np.floor(t1 / self.lap_time) + 1) * self.lap_time
+        t = (laps[:, None] + times).ravel()
+        keep = (t >= t0) & (t <= t1)
+        return t[keep], np.tile(delta, laps.size)[keep]
 
     @cached_property
     def _arc_gradient(self) -> quadrature.CellTable:
@@ -820,6 +862,37 @@ class EllipseSequenceMotion(Motion):
         self.cycle = float(self.duration.sum())
         self._dcycle = np.sum(ddur, axis=0)
         self._cache: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._passes: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def _cycle_passes(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate closest approaches to w in one cycle [0, cycle] and the distances there:
+        each leg's nearest point (clamped to the leg), each lap's local minima
+        (:meth:`CurveMotion.close_passes`) and both ends of each lap. Cached per w."""
+        key = (float(w[0]), float(w[1]))
+        if key not in self._passes:
+            times, delta = [], []
+            for p, (kind, k) in enumerate(self.kinds):
+                if kind == LAP:
+                    t, d = self.curves[k].close_passes(w, self.sigma[k], self.sigma[k] + self.duration[p])
+                    ends = self.start[p] + np.array([0.0, self.duration[p]])
+                    times += [t + self.start[p] - self.sigma[k], ends]
+                    delta += [d, np.linalg.norm(self.position(ends) - w, axis=-1)]
+                elif self.duration[p] > 0.0:
+                    P0, u = (self.anchor, self.unit[k]) if kind == OUT else (self.entry[k], -self.unit[k])
+                    tau = min(max(float((w - P0) @ u) / self.speed, 0.0), float(self.duration[p]))
+                    times.append(np.array([self.start[p] + tau]))
+                    delta.append(np.array([np.linalg.norm(P0 + u * self.speed * tau - w)]))
+            self._passes[key] = (np.concatenate(times), np.concatenate(delta))
+        return self._passes[key]
+
+    def close_passes(self, w: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate times in [t0, t1] at which |s(t) - w| has a local minimum (:meth:`_cycle_passes`),
+        and the distances."""
+        times, delta = self._cycle_passes(w)
+        shifts = self._cycles(t0, t1)
+        t = (shifts[:, None] + times).ravel()
+        keep = (t >= t0) & (t <= t1)
+        return t[keep], np.tile(delta, shifts.size)[keep]
 
     def penalty_gradient(self) -> np.ndarray:
         """d/dTheta_j of M_C sum_kappa C(Theta_j^kappa) (:func:`base_penalty`), (A.34)-(A.41)."""

@@ -178,6 +178,50 @@ def test_distance_integral_matches_dense_trapezoid(path):
         np.trapezoid(d[sel], t[sel]), rel=1e-6)
 
 
+def _circle_distance_integral(R: float, off: float, tau0: float, tau1: float) -> float:
+    """int |s - w| dt over [t_c - tau0, t_c + tau1] for a unit-speed circle of radius R and w
+    at distance R + off from its centre, t_c the closest approach: in closed form through w
+    (|s - w| = 2 R |sin(tau / 2R)|), else by adaptive quadrature split at t_c."""
+    if off == 0.0:
+        return sum(4.0 * R * R * (1.0 - np.cos(tau / (2.0 * R))) for tau in (tau0, tau1))
+    from scipy.integrate import quad
+
+    def d(tau: float) -> float:
+        return float(np.sqrt(R * R + (R + off) ** 2 - 2.0 * R * (R + off) * np.cos(tau / R)))
+    return sum(quad(d, 0.0, tau, epsabs=1e-14, epsrel=1e-13, limit=400)[0] for tau in (tau0, tau1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(off=st.one_of(st.just(0.0), st.floats(1e-8, 0.05)), angle=st.floats(0.3, 5.5),
+       tau0=st.floats(0.0, 3.0), tau1=st.floats(0.01, 3.0))
+def test_distance_integral_resolves_a_pass_by_or_through_the_point(off, angle, tau0, tau1):
+    # d(t) ~ sqrt(delta^2 + (t - t_c)^2) near the closest approach: without grading towards it
+    # Gauss-Legendre on 0.02-lap gaps missed the integral by ~1e-5 for delta <= 1e-3
+    R = 2.0
+    m = CurveMotion(Ellipse((5.0, 5.0), (R, R), 0.0), 1.0)
+    w = np.array([5.0, 5.0]) + (R + off) * np.array([np.cos(angle), np.sin(angle)])
+    t_c = R * angle  # rho = t / R on this circle
+    got = m.distance_integral(w, t_c - tau0, np.array([t_c + tau1]))[0]
+    assert got == pytest.approx(_circle_distance_integral(R, off, tau0, tau1), rel=1e-11, abs=1e-13)
+
+
+@pytest.mark.parametrize("t_pass, off", [(7.3, 1e-3), (7.3, 0.0), (21.0, 1e-4), (8.52, 1e-4), (0.0, 0.0)])
+def test_sequence_distance_integral_resolves_close_passes(t_pass, off):
+    # w 1e-3 or 1e-4 beside the path (laps at 7.3 and 21.0, a leg at 8.52) or on it (the base at 0)
+    from scipy.integrate import quad
+    m = sequence(TWO)
+    v = m.velocity(np.array([t_pass]))[0]
+    w = m.position(np.array([t_pass]))[0] + off * np.array([-v[1], v[0]]) / np.linalg.norm(v)
+    a, b = max(t_pass - 4.0, 0.0), t_pass + 5.0
+    points = np.concatenate((m.breakpoints(a, b), [t_pass]))
+
+    def d(t: float) -> float:
+        return float(np.linalg.norm(m.position(np.array([t]))[0] - w))
+    cuts = np.unique(np.concatenate(([a], points[(points > a) & (points < b)], [b])))
+    ref = sum(quad(d, lo, hi, epsabs=1e-14, epsrel=1e-13, limit=400)[0] for lo, hi in zip(cuts[:-1], cuts[1:]))
+    assert m.distance_integral(w, a, np.array([b]))[0] == pytest.approx(ref, rel=1e-11)
+
+
 @pytest.mark.parametrize("exact", [True, False])
 def test_dposition_includes_the_switch_time_derivatives(exact):
     m = sequence(TWO)

@@ -171,6 +171,33 @@ class TestClosedFormPass:
         assert re["Z"][0, 0] == pytest.approx(x0 + S * t_out - x_exit, rel=1e-9)
 
 
+@pytest.mark.parametrize("off", [1e-3, 0.0])
+def test_queue_empties_on_time_after_a_pass_by_the_centre(off):
+    # a unit-speed circle passing `off` from the target's centre (d ~ sqrt(off^2 + (t - t_c)^2)
+    # is nearly a kink): X_i is set to empty 0.2 after the closest approach; reference by quad
+    # split at t_c. Without grading at t_c, Gauss-Legendre put xi0 6e-6 off for off = 1e-3
+    R, C, angle, r, mu, S = 2.0, np.array([5.0, 5.0]), 1.0, 0.5, 10.0, 0.5
+    w = C + (R + off) * np.array([np.cos(angle), np.sin(angle)])
+    tc = R * angle  # rho = t / R on this circle
+
+    def d(t: float) -> float:
+        return float(np.hypot(*(C + R * np.array([np.cos(t / R), np.sin(t / R)]) - w)))
+
+    t_in = brentq(lambda t: d(t) - r, tc - 1.0, tc)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IntegrationWarning)
+        p_int = sum(quad(lambda u: 1.0 - d(u) / r, lo, hi, epsabs=1e-15, epsrel=1e-13, limit=200)[0]
+                    for lo, hi in ((t_in, tc), (tc, tc + 0.2)))
+    x0 = mu * p_int - S * (tc + 0.2)  # so that X_i(tc + 0.2) = 0
+    m = harvesting([target(w, r, mu, x0, {"kind": "constant", "rate": S})],
+                   [{"speed": 1.0, "deliver_rate": 5.0,
+                     "motion": {"kind": "ellipse", "center": list(C), "axes": [R, R], "orientation": 0.0}}],
+                   base=((9.5, 0.5), 0.3), horizon=3.0)
+    ev = simulate(m).events
+    assert list(ev.kind) == ["delta0", "xi0", "xi+", "delta+"]
+    assert ev.time[1] == pytest.approx(tc + 0.2, abs=1e-11)
+
+
 # ---------------------------------------------------------------------------- 2. conservation
 SPACE = ((0.0, 20.0), (0.0, 20.0))
 
