@@ -47,8 +47,9 @@ def weights(spec: MissionSpec) -> tuple[np.ndarray, float]:
     """The coefficients of (J1, J2, J3, J4) and of Jf in J: the one place both the score and
     the IPA gradient (:mod:`policies.ipa`) take them from.
 
-    Harvesting, P4.2 (4.22): J = q J1 - (1 - q) J2 + J3 + J4 + Jf. Collection: P3.2 (3.59),
-    J = J1 + J4 (the potential term (3.48), normalized as J4); P3.1 (3.25), J = J1.
+    Harvesting, P4.2 (4.22): J = q J1 - (1 - q) J2 + J3 + J4 + Jf. Collection: P3.2 ((3.58), over
+    Theta (3.59)), J = J1 + J4 (the potential term (3.48), normalized as J4); P3.1 ((3.25), over
+    Theta (3.42)), J = J1.
     """
     if spec.delivers:
         return np.array([spec.q, -(1.0 - spec.q), 1.0, 1.0]), 1.0
