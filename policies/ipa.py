@@ -364,9 +364,10 @@ class IPAEstimator(PathGradient):
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
             fX, fZ, fY = self._flow_jumps(t, self.mode, new)
-            self.dX += fX[:, None] * tau
-            self.dZ += fZ[:, :, None] * tau
-            self.dY += fY[:, None] * tau
+            with np.errstate(invalid="ignore"):  # an infinite tau' (_per_rate) moves no flow that does not jump
+                self.dX += np.where(fX[:, None] == 0.0, 0.0, fX[:, None] * tau)
+                self.dZ += np.where(fZ[:, :, None] == 0.0, 0.0, fZ[:, :, None] * tau)
+                self.dY += np.where(fY[:, None] == 0.0, 0.0, fY[:, None] * tau)
         if event.kind == "xi0":  # Proposition 4.1: X'_i(tau+) = 0 exactly
             self.dX[event.target] = 0.0
         if event.kind == "zeta0":
@@ -383,9 +384,9 @@ class IPAEstimator(PathGradient):
             d_theta, d_t = self._distance_rates(j, s.w[i] if event.kind.startswith("delta") else s.wB, t)
             return -d_theta / d_t
         if event.kind == "xi0":  # guard X_i (4.40)
-            return -self.dX[i] / self._queue_rate(event, self.mode)
+            return -_per_rate(self.dX[i], self._queue_rate(event, self.mode))
         if event.kind == "zeta0":  # guard Z_ij (4.55)
-            return -self.dZ[i, j] / self._queue_rate(event, self.mode)
+            return -_per_rate(self.dZ[i, j], self._queue_rate(event, self.mode))
         if event.kind == "xi+":
             if t == self._last[0]:  # induced by the event just before it (a hand-over)
                 return self._last[1]
@@ -418,6 +419,16 @@ class IPAEstimator(PathGradient):
             if sl is not None:
                 grad[sl] += motion.penalty_gradient()  # the penalty of (4.76), 0 but for ellipses
         return grad
+
+
+def _per_rate(d_guard: np.ndarray, rate: float) -> np.ndarray:
+    """d_guard / rate, the queue guard's tau' = -X_i' / rate (4.40) or -Z_ij' / rate (4.55) up
+    to its sign, but 0 where d_guard is 0: a queue of ~1e-300 (a collect rate near 0) empties
+    at the instant the agent enters the range, where the rate is 0 too, and 0/0 would make
+    the whole gradient NaN. A nonzero d_guard over a zero rate stays infinite (a true kink)."""
+    d_guard = np.asarray(d_guard, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d_guard == 0.0, 0.0, d_guard / rate)
 
 
 def _direction_at(s: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:

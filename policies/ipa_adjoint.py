@@ -41,7 +41,7 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
-from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _on_finer_mesh
+from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _on_finer_mesh, _per_rate
 
 
 @dataclass
@@ -256,9 +256,9 @@ class AdjointIPAEstimator(PathGradient):
             elif item.guard == "state":
                 rate = self._queue_rate(event, item.old, S)  # tau' = -(X_i' or Z_ij') / rate
                 if event.kind == "xi0":
-                    lam_X[event.target] -= beta / rate
+                    lam_X[event.target] -= _per_rate(beta, rate)
                 else:
-                    lam_Z[event.target, event.agent] -= beta / rate
+                    lam_Z[event.target, event.agent] -= _per_rate(beta, rate)
             else:
                 j = item.agent
                 unit, d_t = _direction_at(S[j], velocities[j][e], item.center)

@@ -9,6 +9,7 @@ finite differences, and against the other.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,6 +178,24 @@ def test_gradient_is_zero_without_events():
     assert np.all(est.integrals[0] == 0.0) and np.all(est.integrals[1] == 0.0)
     assert np.abs(est.gradient()).max() > 0.0
     assert np.array_equal(simulate_with_gradient(mission)[1].gradient() != 0.0, est.gradient() != 0.0)
+
+
+def test_a_queue_that_empties_as_the_agent_enters_leaves_the_gradient_finite():
+    # a collect rate of 1e-300 puts ~1e-300 on board: it is delivered at the instant the agent
+    # enters the base's range, where the zeta0 guard's rate is 0 (and so is its sensitivity);
+    # 0/0 made the whole gradient NaN (and edmas optimize stopped at its first iteration)
+    from dataclasses import replace
+
+    from models.mission import load_mission
+    from policies.optimize import starting_mission
+    case_i = load_mission(Path(__file__).resolve().parents[1] / "examples" / "case-i.toml")
+    mission = starting_mission(replace(case_i, targets=tuple(replace(t, collect_rate=1e-300) for t in case_i.targets)),
+                               "fourier")
+    fd = _finite_differences(mission)
+    for sweep in ("adjoint", "forward"):
+        result, est = simulate_with_gradient(mission, sweep=sweep)
+        assert (result.events.kind == "zeta0").any()
+        assert np.all(_relative(est.gradient(), fd) <= 1e-5)
 
 
 @pytest.mark.parametrize("shape", [
