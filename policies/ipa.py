@@ -364,10 +364,9 @@ class IPAEstimator(PathGradient):
         tau = self._tau_prime(event)
         if tau.any():  # (3.16): the jumps vanish with tau' (exogenous events, waypoint agents)
             fX, fZ, fY = self._flow_jumps(t, self.mode, new)
-            with np.errstate(invalid="ignore"):  # an infinite tau' (_per_rate) moves no flow that does not jump
-                self.dX += np.where(fX[:, None] == 0.0, 0.0, fX[:, None] * tau)
-                self.dZ += np.where(fZ[:, :, None] == 0.0, 0.0, fZ[:, :, None] * tau)
-                self.dY += np.where(fY[:, None] == 0.0, 0.0, fY[:, None] * tau)
+            for d, f in ((self.dX, fX[:, None]), (self.dZ, fZ[:, :, None]), (self.dY, fY[:, None])):
+                with np.errstate(invalid="ignore"):  # an infinite tau' (_per_rate) moves no flow that does not jump
+                    d += np.where(f == 0.0, 0.0, f * tau)
         if event.kind == "xi0":  # Proposition 4.1: X'_i(tau+) = 0 exactly
             self.dX[event.target] = 0.0
         if event.kind == "zeta0":
