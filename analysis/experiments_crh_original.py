@@ -24,8 +24,8 @@ SIDE = 300.0
 """Side of the square mission space of Sections 2.9 and 2.9.1; the base is at its centre."""
 TABLE_2_2_MISSIONS = 200
 """Missions of the statistical part of ``table-2.2`` (the thesis has 10; the first 10 of
-these are the 10 of the table). A mission costs about 0.8 s of CPU for both controllers, so
-200 take about 1.5 minutes on 2 free cores (9 minutes measured on a loaded shared machine);
+these are the 10 of the table). A mission costs about 1.2 s for both controllers, so 200
+take about 2 minutes on 2 idle cores (9 minutes measured on a loaded shared machine);
 lower it here for a faster ``edmas reproduce``."""
 TABLE_2_2_QUICK = (2, 8)
 """``quick`` mode of ``table-2.2``: 2 missions of 8 targets."""
@@ -34,6 +34,9 @@ THESIS_TABLE_2_2 = (  # original reward, original time, three-step reward, three
     (14.08, 389, 37.24, 457), (21.5, 444, 47.25, 537), (44.61, 389, 47.91, 471),
     (23.93, 528, 19.61, 462), (16.39, 415, 24.46, 489), (30.92, 478, 19.8, 429),
     (18.8, 458, 19.4, 476))
+THESIS_AVERAGE_2_2 = (26.26, 443, 33.22, 479)
+"""The Average row printed under Table 2.2 (its rows' mean mission time of the three-step CRH
+is 476.6, not 479)."""
 THESIS_GAIN = {"reward": 26.0, "time": 8.0}
 """Section 2.9.1: the three-step CRH's average reward is 26% higher, its mission time 8%."""
 REVERSAL_ANGLE = math.pi / 2
@@ -153,6 +156,7 @@ def table_2_2(out_dir: Path, quick: bool) -> ExperimentOutput:
             for q in ("reward", "time")}
     gain10 = {q: 100.0 * (ten[f"crh3_{q}"] / ten[f"original_{q}"] - 1.0) for q in ("reward", "time")}
     diff = stats.set_index("quantity").loc["difference_reward"]
+    avg = THESIS_AVERAGE_2_2
     body = f"""\
 {len(table)} random missions (thesis Section 2.9.1): {targets} targets uniform in a
 {SIDE:.0f} x {SIDE:.0f} space, lambda ~ U(2, 12), D = 300, alpha = 1 (linear to zero at D,
@@ -165,10 +169,11 @@ new CRH with three-step look-ahead (`crh --lookahead 3`, gamma = 0, Delta = 0). 
 positions are not given), so only the averages can be compared.
 
 Averages over these {len(table)} missions: original reward **{ten['original_reward']:.2f}**
-(thesis {np.mean(thesis[:, 0]):.2f}), three-step **{ten['crh3_reward']:.2f}** (thesis
-{np.mean(thesis[:, 2]):.2f}): **{gain10['reward']:+.1f}%** (thesis +{THESIS_GAIN['reward']:.0f}%);
+(thesis {avg[0]:.2f} over its 10), three-step **{ten['crh3_reward']:.2f}** (thesis
+{avg[2]:.2f}): **{gain10['reward']:+.1f}%** (thesis +{THESIS_GAIN['reward']:.0f}%);
 mission time {ten['original_time']:.0f} vs {ten['crh3_time']:.0f}: {gain10['time']:+.1f}%
-(thesis +{THESIS_GAIN['time']:.0f}%).
+(thesis {avg[1]:.0f} vs {avg[3]:.0f}, +{THESIS_GAIN['time']:.0f}%; the thesis's printed averages, though
+its rows' mean three-step time is {np.mean(THESIS_TABLE_2_2, axis=0)[3]:.1f}).
 
 {markdown_table(table)}
 
@@ -187,14 +192,16 @@ mission time {gain['time']:+.1f}%. Runs that hit the safety horizon T = 3000 (in
 
 **How ours differ from the thesis.** Our mean rewards over {len(runs)} missions,
 {runs['original_reward'].mean():.2f} (original) and {runs['crh3_reward'].mean():.2f}
-(three-step), compare with the thesis's 10-mission averages {np.mean(thesis[:, 0]):.2f} and
-{np.mean(thesis[:, 2]):.2f}; our mean mission times, {runs['original_time'].mean():.0f} and
-{runs['crh3_time'].mean():.0f}, with its {np.mean(thesis[:, 1]):.0f} and
-{np.mean(thesis[:, 3]):.0f}. At speed 1 the mission time is the length of the longer of the
+(three-step), compare with the thesis's 10-mission averages {avg[0]:.2f} and
+{avg[2]:.2f}; our mean mission times, {runs['original_time'].mean():.0f} and
+{runs['crh3_time'].mean():.0f}, with its {avg[1]:.0f} and
+{avg[3]:.0f}. At speed 1 the mission time is the length of the longer of the
 two agents' closed paths; a closed tour through 10 uniform targets of a 300 x 300 square is
 about 0.7124 sqrt(10 x 300^2) = 676 long (the Beardwood-Halton-Hammersley estimate), so two
-agents sharing 20 targets cannot finish in about 450 at speed 1. The thesis must have used
-another speed or another measure of mission time; it states neither. After t = D = 300 every target is
+agents sharing 20 targets cannot finish in about 450 at speed 1. We have no explanation that
+fits both gaps: faster agents would finish sooner but would also collect earlier and earn
+more, yet the thesis's rewards are the lower ones; the thesis states neither the speed nor
+how it measures the mission time. After t = D = 300 every target is
 worth nothing and both controllers' objectives are flat: the new CRH then keeps the first of
 its tied controls and the original heads each agent to its nearest free target (its tie
 rule), so the times measure these tie rules as much as the controllers. The rewards, earned

@@ -205,8 +205,17 @@ def test_table_2_2_quick_has_the_columns(tmp_path):
         "thesis_original_reward", "thesis_original_time", "thesis_crh3_reward",
         "thesis_crh3_time"]
     assert out.table["mission"].tolist() == [1, 2]
+    assert "thesis 26.26 over its 10" in out.markdown and "(thesis 443 vs 479" in out.markdown
     assert (tmp_path / "table-2.2-200.csv").is_file()
     assert all((tmp_path / f).is_file() for f in out.figures)
+
+
+def test_the_thesis_average_row_is_its_rows_mean_but_for_the_three_step_time():
+    # the page quotes Table 2.2's printed Average row; only its 479 differs from its rows' mean
+    from analysis.experiments_crh_original import THESIS_AVERAGE_2_2, THESIS_TABLE_2_2
+    gap = np.abs(np.mean(THESIS_TABLE_2_2, axis=0) - THESIS_AVERAGE_2_2)
+    assert np.all(gap[:3] < [0.01, 1.0, 0.01])  # rewards printed to 0.01, times to 1
+    assert gap[3] > 2.0
 
 
 def test_cli_simulates_the_original_crh(tmp_path, capsys):
