@@ -36,13 +36,15 @@ class ExperimentError(ValueError):
 class ExperimentOutput:
     """What an experiment produced: ``table`` (written as ``NAME.csv``), ``markdown`` (the body
     of ``NAME.md``), the file names of the ``figures`` it wrote into its output folder, the
-    ``report_columns`` of the table that ``report.md`` shows (None: all of them), and the
-    ``wall_time_s`` it took (set by :func:`run_experiment`)."""
+    ``report_columns`` of the table that ``report.md`` shows (None: all of them), ``notes``
+    that ``report.md`` prints above that table (caveats a reader of the table alone must see,
+    one Markdown paragraph each) and the ``wall_time_s`` it took (set by :func:`run_experiment`)."""
 
     table: pd.DataFrame
     markdown: str
     figures: list[str] = field(default_factory=list)
     report_columns: list[str] | None = None
+    notes: list[str] = field(default_factory=list)
     wall_time_s: float | None = None
 
 

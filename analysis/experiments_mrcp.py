@@ -341,7 +341,21 @@ city is an event.
 The full-information 3-step tours, then the limited-range tours of the `limited_range` column:
 
 {images}"""
-    main = ["instance", "optimal", "crh_2step", "crh_3step", "limited_range", "min_error_pct", "crh_2opt",
+    main = ["instance", "optimal", "optimal_from", "crh_2step", "crh_3step", "limited_range", "min_error_pct",
+            "crh_2step_exact", "crh_3step_exact", "limited_range_exact", "min_error_exact_pct", "crh_2opt",
             "limited_range_2opt", "min_error_2opt_pct", "nn_2opt", "sum_tau_optimal", "sum_tau_crh_3step"]
     return ExperimentOutput(table=table, markdown=body, figures=list(TOUR_FIGURES),
-                            report_columns=main + [c for c in table.columns if c.startswith("thesis_")])
+                            report_columns=main + [c for c in table.columns if c.startswith("thesis_")],
+                            notes=table_2_1_notes(table))
+
+
+def table_2_1_notes(table: pd.DataFrame) -> list[str]:
+    """What report.md says above table-2.1's columns: which lengths the thesis's compare with,
+    and the rows whose ``optimal`` is a published input rather than measured."""
+    notes = ["The thesis's lengths compare with the `_exact` columns (unrounded Euclidean lengths cut "
+             "to an integer, as its Table 2.1 appears to measure them), TSPLIB's optima with the others."]
+    published = table.loc[table["optimal_from"] != "opt.tour", "instance"].tolist()
+    if published:
+        notes.append(f"Published input: `optimal` of {', '.join(published)} is TSPLIB's published optimum "
+                     "(`optimal_from`): TSPLIB gives no optimal tour to measure for it.")
+    return notes

@@ -84,8 +84,9 @@ def write_report(
     parts = [
         "# edmas reproduction report\n",
         f"edmas {edmas_version()}, run {now} with `{command}`{total}.\n",
-        ("Every number in the `edmas` columns is computed by this run. Published values appear "
-         "only as labelled reference columns whose names start with `thesis_`.\n"),
+        ("Every number in the `edmas` columns is computed by this run, but for the published inputs "
+         "an experiment's notes name. Published results appear only as labelled reference columns "
+         "whose names start with `thesis_`.\n"),
         "## Contents\n",
         "".join(f"- [{exp.name}](#{_anchor(exp)}): {exp.title}"
                 f"{'' if output.wall_time_s is None else f' ({_duration(output.wall_time_s)})'}\n"
@@ -95,6 +96,7 @@ def write_report(
         parts.append(f"## {exp.name}: {exp.title}\n")
         parts.append(f"Details: [{exp.name}.md]({exp.name}.md) · data: [{exp.name}.csv]"
                      f"({exp.name}.csv)\n")
+        parts.extend(f"{note}\n" for note in output.notes)
         if output.report_columns is None:
             parts.append(markdown_table(output.table))
         else:

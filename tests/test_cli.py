@@ -667,12 +667,14 @@ def test_report_shows_an_experiments_main_columns(tmp_path):
 
     table = pd.DataFrame({"instance": ["a"], "tour": [37705.0], "detail": [1.5], "thesis_tour": [38011.0]})
     whole = ExperimentOutput(table=table, markdown="")
-    main = ExperimentOutput(table=table, markdown="", report_columns=["instance", "tour", "thesis_tour"])
+    main = ExperimentOutput(table=table, markdown="", report_columns=["instance", "tour", "thesis_tour"],
+                            notes=["**Degenerate.** A caveat."])
     report = write_report(tmp_path, [(Experiment("x", "X", lambda out, quick: whole), whole),
                                      (Experiment("y", "Y", lambda out, quick: main), main)], "test").read_text()
     x, y = report.split("## x: X")[1].split("## y: Y")
     assert "| instance | tour | detail | thesis_tour |" in x and "| a | 37705 | 1.5 | 38011 |" in x
     assert "| instance | tour | thesis_tour |" in y and "| detail" not in y and "3 of 4" in y
+    assert "Caveat" not in x and y.index("**Degenerate.** A caveat.") < y.index("| instance")
     from analysis.experiments import run_experiment
 
     wrong = ExperimentOutput(table=table, markdown="", report_columns=["instance", "length"])

@@ -199,3 +199,15 @@ def test_table_2_1_row_relations_on_eil51():
         run, title = figures[figure]
         assert tour_length(D, [0] + [i + 1 for i in run.summary["tours"][0]]) == row[column]
         assert title.endswith(f", {row[column]:.0f}")
+
+
+def test_table_2_1_notes_name_the_published_optima():
+    import pandas as pd
+
+    from analysis.experiments_mrcp import table_2_1_notes
+
+    table = pd.DataFrame({"instance": ["eil51", "rat99", "kroB100"],
+                          "optimal_from": ["opt.tour", "TSPLIB table", "TSPLIB table"]})
+    notes = table_2_1_notes(table)
+    assert "`optimal` of rat99, kroB100 is TSPLIB's published optimum" in notes[-1] and "eil51" not in notes[-1]
+    assert len(table_2_1_notes(table.iloc[:1])) == 1  # only measured optima: no published input
