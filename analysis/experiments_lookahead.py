@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.experiments import ExperimentOutput, register
-from analysis.report import markdown_table
+from analysis.report import markdown_table, write_frame_csv
 
 SIDE = 300.0
 """The mission space is SIDE x SIDE (Sections 2.9.1 and 2.10); the base is at its centre."""
@@ -134,8 +134,6 @@ def figure_2_13(out_dir: Path, quick: bool) -> ExperimentOutput:
                 "optimum_labels": best.labels,
                 "visit_tree_reward": visits.summary["total_reward"],
                 "visit_tree_wall_time_s": visits_wall,
-                "thesis_reward": THESIS_FIGURE_2_13.get(depth, np.nan),
-                "thesis_optimal": THESIS_FIGURE_2_13_OPTIMUM,
             })
     table = pd.DataFrame(rows)
     figure = "figure-2.13-lookahead.png"
@@ -151,6 +149,10 @@ def figure_2_13(out_dir: Path, quick: bool) -> ExperimentOutput:
     summary = pd.DataFrame({"lookahead": gaps.index, "mean_gap_pct": gaps["mean"].to_numpy(),
                             "max_gap_pct": gaps["max"].to_numpy(),
                             "instances_optimal": hits.to_numpy()})
+    # the thesis's one (unpublished) instance, per depth: shapes compare, rows do not
+    summary["thesis_reward"] = [THESIS_FIGURE_2_13.get(d, np.nan) for d in summary["lookahead"]]
+    summary["thesis_gap_pct"] = 100.0 * (THESIS_FIGURE_2_13_OPTIMUM - summary["thesis_reward"]) / THESIS_FIGURE_2_13_OPTIMUM
+    write_frame_csv(summary, out_dir / "figure-2.13-depths.csv")
     body = f"""\
 {instances} random instances of {FIGURE_2_13_TARGETS} equal targets (lambda =
 {FIGURE_2_13_REWARD:g}, D = {FIGURE_2_13_DEADLINE:g}, alpha = 1, so every reward stays linear)
@@ -160,8 +162,9 @@ centre; gamma = 0, event-driven. Each is solved by the new CRH with {depths[0]}-
 programming over (visited set, last target) that keeps the Pareto set of (arrival time, reward)
 labels per state, exact because every discount is non-increasing (a single earliest-arrival
 label per state is not exact when rewards depend on arrival times). The thesis's instance is not
-published, so `thesis_reward` / `thesis_optimal` (Figure 2.13, its one instance) are for
-comparing shapes only, not row by row.
+published, so its values (Figure 2.13: `thesis_reward` per depth, where it gives one, and
+`thesis_gap_pct` against its optimum {THESIS_FIGURE_2_13_OPTIMUM:g}) are beside our means per depth, to
+compare shapes only (also in `figure-2.13-depths.csv`).
 
 Per depth (gap = (optimal - CRH) / optimal):
 
@@ -184,8 +187,10 @@ as deep as the targets, which holds every visit order; it is at the optimum on {
 ![{figure}]({figure})
 """
     main = ["instance", "lookahead", "reward", "optimal", "gap_pct", "is_optimal", "decisions",
-            "visit_tree_reward", "thesis_reward", "thesis_optimal"]
-    return ExperimentOutput(table=table, markdown=body, figures=[figure], report_columns=main)
+            "visit_tree_reward"]
+    note = ("The thesis's Figure 2.13 is of its own unpublished instance, so its values are not beside "
+            "these rows: they are per depth in the page's first table and `figure-2.13-depths.csv`.")
+    return ExperimentOutput(table=table, markdown=body, figures=[figure], report_columns=main, notes=[note])
 
 
 # ------------------------------------------------------------------------------ table-2.3
@@ -241,6 +246,11 @@ def table_2_3(out_dir: Path, quick: bool) -> ExperimentOutput:
     means["change_of_mean_pct"] = 100.0 * (means["reward_gamma_0.3"] / means["reward_gamma_0"] - 1)
     means["thesis_change_of_mean_pct"] = 100.0 * (means["thesis_reward_gamma_0.3"]
                                                   / means["thesis_reward_gamma_0"] - 1)
+    uniform, clustered = (means.set_index("layout").loc[name] for name in ("uniform", "clustered"))
+    ours = table[table["layout"] == "clustered"]
+    better = int((ours["reward_gamma_0.3"] > ours["reward_gamma_0"]).sum())
+    thesis_better = int((ours["thesis_reward_gamma_0.3"] > ours["thesis_reward_gamma_0"]).sum())
+    thesis_times = ours[["thesis_mission_time_gamma_0", "thesis_mission_time_gamma_0.3"]].mean().to_numpy()
     body = f"""\
 {count} random missions per layout: {TABLE_2_3_TARGETS} targets in a {SIDE:g} x {SIDE:g} space,
 lambda ~ U{TABLE_2_3_REWARD}, D = {TABLE_2_3_DEADLINE:g}, alpha = 1 (worthless after D),
@@ -257,10 +267,20 @@ Means by layout:
 
 {markdown_table(means)}
 
+**Against the thesis.** On the clustered missions gamma = 0.3 changes our mean reward by
+{clustered['change_of_mean_pct']:+.1f}% and raises it on {better} of {count} missions; the thesis reports
+{clustered['thesis_change_of_mean_pct']:+.1f}% and {thesis_better} of {count}. Our gamma = 0 rewards there are {clustered['reward_gamma_0'] / clustered['thesis_reward_gamma_0']:.2f}
+times the thesis's already (mean {clustered['reward_gamma_0']:.2f} vs {clustered['thesis_reward_gamma_0']:.2f}): with these clusters the
+gamma = 0 CRH does not leave clusters behind as the thesis's runs apparently did, so the
+sparsity factor zeta_i of (2.17) has little to correct. The cluster geometry, which the thesis
+does not give, is the main unknown; `python benchmarks/gamma_clusters.py` tries 3, 5 and 9
+clusters of spread 5, 12 and 25 (docs/mrcp.md).
+
 `mission_time` is the time of `mission-end` (every target collected and the agents home).
 After D = 300 a target is worth 0, every control then scores J = 0 and the controller keeps the
-first one (ties), so the agents pick up the worthless targets along long detours; our mission
-times are therefore much longer than the thesis's (about 450-550), and
+first one (ties), so the agents pick up the worthless targets along detours. Mean mission
+times at gamma = 0 and 0.3: uniform {uniform['mission_time_gamma_0']:.0f} and {uniform['mission_time_gamma_0.3']:.0f} (the thesis gives none), clustered
+{clustered['mission_time_gamma_0']:.0f} and {clustered['mission_time_gamma_0.3']:.0f} against the thesis's {thesis_times[0]:.0f} and {thesis_times[1]:.0f};
 `last_reward_time` (the last collection worth more than 0) is the comparable measure of how
 long the rewarding part of the mission took.
 
@@ -268,7 +288,9 @@ long the rewarding part of the mission took.
 
 ![{figure}]({figure})
 """
-    return ExperimentOutput(table=table, markdown=body, figures=[figure])
+    note = (f"gamma = 0.3 changes the clustered missions' mean reward by {clustered['change_of_mean_pct']:+.1f}% here, "
+            f"the thesis's by {clustered['thesis_change_of_mean_pct']:+.1f}%; the page says why they differ.")
+    return ExperimentOutput(table=table, markdown=body, figures=[figure], notes=[note])
 
 
 # ------------------------------------------------------------------------------ event vs time

@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -183,7 +184,7 @@ def test_time_driven_crh_makes_more_decisions_than_event_driven():
 
 @pytest.mark.parametrize("name, columns", [
     ("figure-2.13", {"instance", "lookahead", "reward", "optimal", "gap_pct", "is_optimal",
-                     "decisions", "thesis_reward", "thesis_optimal"}),
+                     "decisions"}),
     ("table-2.3", {"layout", "mission", "reward_gamma_0", "reward_gamma_0.3",
                    "mission_time_gamma_0", "mission_time_gamma_0.3", "change_pct",
                    "thesis_reward_gamma_0", "thesis_reward_gamma_0.3"}),
@@ -193,7 +194,11 @@ def test_quick_experiments_produce_their_columns(tmp_path, name, columns):
     out = get(name).fn(tmp_path, True)
     assert columns <= set(out.table.columns)
     assert all((tmp_path / f).is_file() for f in out.figures)
-    if name == "figure-2.13":
+    if name == "figure-2.13":  # the thesis's one instance is per depth, beside our means, not per row
+        assert not any(c.startswith("thesis_") for c in out.table.columns)
+        depths = pd.read_csv(tmp_path / "figure-2.13-depths.csv")
+        assert depths["lookahead"].tolist() == [1, 2, 3] and depths["thesis_reward"].tolist()[2] == 92.5253
+        assert depths["thesis_gap_pct"].iloc[0] == pytest.approx(100 * (92.7436 - 92.6683) / 92.7436)
         assert (out.table["reward"] <= out.table["optimal"] * (1 + 1e-7)).all()
         assert np.allclose(out.table["visit_tree_reward"], out.table["optimal"], rtol=1e-7)
     if name == "event-vs-time-crh":
@@ -201,3 +206,10 @@ def test_quick_experiments_produce_their_columns(tmp_path, name, columns):
         timed = out.table[out.table["mode"].str.startswith("time")]
         assert len(timed) == 2 and (timed["decisions"] >= event).all()
         assert "event h=H" in set(out.table["mode"])
+    if name == "table-2.3":  # the page's comparison with the thesis is computed from the table
+        ours = out.table[out.table["layout"] == "clustered"]
+        change = 100.0 * (ours["reward_gamma_0.3"].mean() / ours["reward_gamma_0"].mean() - 1.0)
+        better = int((ours["reward_gamma_0.3"] > ours["reward_gamma_0"]).sum())
+        assert f"mean reward by\n{change:+.1f}% and raises it on {better} of 1 missions" in out.markdown
+        assert out.notes == [f"gamma = 0.3 changes the clustered missions' mean reward by {change:+.1f}% here, "
+                             "the thesis's by +52.4%; the page says why they differ."]
