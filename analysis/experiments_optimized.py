@@ -165,15 +165,96 @@ ellipse per agent (see docs/optimize.md). The thesis's values are in the `thesis
 """
 
 
+AT_BASE = "at_base"
+"""The reference row of ``table-4.3``/``table-4.4``: every agent parked at the base, no data
+collected (:func:`at_base_row`); the rows at it or above it are flagged on the page and in
+report.md (:func:`at_base_notes`)."""
+
+
+def parked_at_base(mission: Any) -> Any:
+    """``mission`` with every agent starting at the base and staying there (a one-point
+    waypoint motion): nothing is collected, J1 is as without collection and J3 = 0 (d_Bj^+ = 0
+    in (4.15))."""
+    from models.mission import validate
+    from models.spec import WaypointsSpec
+
+    base = tuple(mission.base.position)
+    agents = tuple(replace(a, start=base, motion=WaypointsSpec((base,), loop=False))
+                   for a in mission.agents)
+    return validate(replace(mission, agents=agents, name=f"{mission.name} parked at the base"))
+
+
+def at_base_row(mission: Any) -> dict[str, Any]:
+    """The :data:`AT_BASE` row: the terms of :func:`parked_at_base` simulated (not optimized)."""
+    from models.simulate import simulate
+
+    summary = simulate(parked_at_base(mission), plot_samples=0).summary
+    return {"trajectory": AT_BASE, **{t: float(summary[t]) for t in TERMS},
+            "stopped": "not optimized", "penalty": float(summary["penalty"])}
+
+
+DEGENERATE_J3 = 1e-9
+"""J3 at most this (with J2 = 0) marks a row as the stay-at-base trajectory."""
+
+
+def degenerate_rows(table: pd.DataFrame) -> list[str]:
+    """The optimized rows whose best trajectory delivered no data (J2 = 0) and never idled
+    away from the base (J3 = 0): the stay-at-base trajectory."""
+    return [str(r) for r, j2, j3 in zip(table["trajectory"], table["J2"], table["J3"])
+            if j2 == 0.0 and abs(j3) <= DEGENERATE_J3 and r != AT_BASE]
+
+
+def above_at_base(table: pd.DataFrame) -> list[str]:
+    """The optimized, non-degenerate rows whose J is above the :data:`AT_BASE` row's."""
+    rows = table.set_index("trajectory")
+    if AT_BASE not in rows.index:
+        return []
+    parked = rows.loc[AT_BASE, "J"]
+    degenerate = degenerate_rows(table)
+    return [str(r) for r, J in rows["J"].items()
+            if r not in (AT_BASE, "tpbvp") and r not in degenerate and J > parked]
+
+
+def with_at_base(table: pd.DataFrame, mission: Any) -> pd.DataFrame:
+    """``table`` with the :data:`AT_BASE` row of ``mission`` appended."""
+    row = {k: v for k, v in at_base_row(mission).items() if k in table.columns}
+    table = pd.concat([table, pd.DataFrame([row])], ignore_index=True)
+    return table.astype({"iterations": "Int64", "best_iteration": "Int64"})
+
+
+def at_base_notes(table: pd.DataFrame) -> list[str]:
+    """The report.md notes (``ExperimentOutput.notes``) on the rows that are degenerate or
+    above :data:`AT_BASE`: a reader of the table alone must see that they are no reproduction."""
+    rows = table.set_index("trajectory")
+    parked = rows.loc[AT_BASE, "J"]
+    degenerate, above = degenerate_rows(table), above_at_base(table)
+    notes = []
+    if degenerate:
+        notes.append(f"**Degenerate optimum in rows {', '.join(degenerate)}:** the best trajectory "
+                     "stays at the base and delivers no data (J2 = J3 = 0), scoring like row "
+                     f"`at_base` (the agents parked at the base, not optimized: J = {parked:.4f}); "
+                     "not a reproduction of the thesis's trajectories.")
+    if above:
+        scores = ", ".join(f"{rows.loc[r, 'J']:.4f}" for r in above)
+        notes.append(f"**Rows {', '.join(above)} are above `at_base`** (J {scores} against "
+                     f"{parked:.4f} for the agents parked at the base, not optimized): worse than "
+                     "collecting nothing, so not a reproduction of the thesis's trajectories.")
+    return notes
+
+
 def _degenerate(table: pd.DataFrame) -> str:
-    """A warning for rows whose best trajectory delivered no data (J2 = 0)."""
-    rows = [str(r) for r, j2 in zip(table["trajectory"], table["J2"]) if j2 == 0.0]
+    """A warning for rows whose best trajectory stays at the base (:func:`degenerate_rows`)."""
+    rows = degenerate_rows(table)
     if not rows:
         return ""
+    trajectories = table.set_index("trajectory")
+    score = ("their J = q J1 + J4 (row `at_base`, the agents parked at the base: "
+             f"{trajectories.loc[AT_BASE, 'J']:.4f})" if AT_BASE in trajectories.index
+             else "J = q J1 + J4 ~ 0.25")
     return (f"\n**Degenerate optimum in rows {', '.join(rows)}:** the best trajectory delivers no "
-            "data (J2 = 0, J1 as without any collection): J3 = 0 means the agents stay in the "
+            "data (J2 = 0, J1 as without any collection) and J3 = 0, which means the agents stay in the "
             "base's range all the time, where the idling term J3 is 0 "
-            "(I_j = log(1 + d_Bj^+ prod_i d_ij^+), d_Bj^+ = 0): J = q J1 + J4 ~ 0.25 is a local "
+            f"(I_j = log(1 + d_Bj^+ prod_i d_ij^+), d_Bj^+ = 0): {score} is a local "
             "minimum of P4.2 under these normalizations. These rows are not a reproduction of "
             "the thesis's trajectories; the thesis's through-base penalty (4.74)-(4.75) and "
             "multi-ellipse search are not implemented (docs/optimize.md).\n")
@@ -185,8 +266,65 @@ def _comparison(table: pd.DataFrame) -> str:
     ours = rows.loc["fourier", "J"] - rows.loc["elliptical", "J"]
     theirs = rows.loc["fourier", "thesis_J"] - rows.loc["elliptical", "thesis_J"]
     verdict = "at or below" if ours <= 0 else "above"
-    return (f"Fourier J* minus elliptical J*: **{ours:+.4f}** (ours; Fourier is {verdict} "
-            f"the elliptical row), thesis {theirs:+.4f}." + _degenerate(table))
+    pair = {"fourier", "elliptical"}
+    if pair <= set(degenerate_rows(table)):
+        verdict = ("**not meaningful**: both rows are degenerate (see below), so the difference "
+                   "compares two ways of staying at the base")
+    elif pair <= set(above_at_base(table)):
+        verdict = (f"Fourier is {verdict} the elliptical row, but **not evidence of "
+                   "reproduction**: both are above row `at_base`")
+    else:
+        verdict = f"Fourier is {verdict} the elliptical row"
+    return (f"Fourier J* minus elliptical J*: **{ours:+.4f}** (ours; {verdict}), "
+            f"thesis {theirs:+.4f}." + _degenerate(table))
+
+
+def stop_phrase(row: Any) -> str:
+    """How a row's optimization ended, from its ``stopped``, ``iterations`` and
+    ``best_iteration``."""
+    n, best = int(row["iterations"]), int(row["best_iteration"])
+    if row["stopped"] == "iterations":
+        return f"used its whole budget of {n} iterations (best iterate {best})"
+    if row["stopped"] == "tolerance":
+        return (f"stopped on the tolerance after {n} iterations (best iterate {best}; the best J "
+                "improved by under 0.1% over the last 10), so the budget is not what limits it")
+    return f"stopped after {n} iterations ({row['stopped']}; best iterate {best})"
+
+
+def robustness(table: pd.DataFrame) -> str:
+    """Stochastic vs deterministic Fourier J* of ``table-4.4`` (the thesis's robustness claim,
+    Section 4.4), said to be not meaningful when either row is degenerate."""
+    rows = table.set_index("trajectory")
+    deterministic = rows.loc["fourier", "J"]
+    noisy, fresh = rows.loc["fourier_stochastic", "J"], rows.loc["fourier_stochastic", "J_fresh_paths"]
+    relative = (noisy - deterministic) / abs(deterministic)
+    relative_fresh = (fresh - deterministic) / abs(deterministic)
+    gaps = f"{relative:+.1%} (re-scored on fresh paths: {relative_fresh:+.1%})"
+    degenerate = [r for r in ("fourier", "fourier_stochastic") if r in degenerate_rows(table)]
+    if len(degenerate) == 2:
+        return (f"{gaps}, **not meaningful**: both rows are degenerate (J2 = J3 = 0), so the gap "
+                f"is only the random inflow's J1 ({rows.loc['fourier_stochastic', 'J1']:.4f} "
+                f"against {rows.loc['fourier', 'J1']:.4f}) and the thesis's robustness claim "
+                "(Section 4.4) is not tested.")
+    if degenerate:
+        return (f"{gaps}, **not meaningful**: row `{degenerate[0]}` is degenerate (J2 = J3 = 0), "
+                "so the gap does not compare two collecting trajectories and the thesis's "
+                "robustness claim (Section 4.4) is not tested.")
+    within = "within" if abs(relative) <= 0.10 else "not within"
+    text = f"{relative:+.1%} ({within} 10%); re-scored on fresh paths: {relative_fresh:+.1%}"
+    above = [r for r in ("fourier", "fourier_stochastic") if r in above_at_base(table)]
+    if not above:
+        return text + "."
+    return text + (f" (but {' and '.join(f'`{r}`' for r in above)} "
+                   f"{'is' if len(above) == 1 else 'are'} above row `at_base`).")
+
+
+def wall_time_goal(table: pd.DataFrame) -> str:
+    """How the Fourier row's wall time stands against the issue's goal (under 60 s)."""
+    if "fourier" in degenerate_rows(table):
+        return ("**not a measure of** the issue's goal of under 60 s to convergence: it converged "
+                "to the degenerate stay-at-base optimum, with no target event to simulate")
+    return "the issue's goal is under 60 s to convergence"
 
 
 @register("table-4.2", "Case I optimized: elliptical vs Fourier trajectories (thesis Table 4.2, "
@@ -216,12 +354,8 @@ def table_4_4(out_dir: Path, quick: bool) -> ExperimentOutput:
     """Thesis Table 4.4. ``quick``: see :data:`QUICK_HORIZON`."""
     mission = load_example("case-iii.toml")
     table, figures, runs = _case_rows("table-4.4", "case-iii", mission, quick, out_dir, True)
-    rows = table.set_index("trajectory")
-    deterministic = rows.loc["fourier", "J"]
-    noisy, fresh = rows.loc["fourier_stochastic", "J"], rows.loc["fourier_stochastic", "J_fresh_paths"]
-    relative = (noisy - deterministic) / abs(deterministic)
-    relative_fresh = (fresh - deterministic) / abs(deterministic)
-    within = "within" if abs(relative) <= 0.10 else "not within"
+    table = with_at_base(table, runs["fourier"].optimized.mission)  # deterministic, quick-cut
+    table.loc[table["trajectory"] == AT_BASE, "J_fresh_paths"] = table["J"].iloc[-1]
     fourier = runs["fourier"]
     arrival = runs["fourier_stochastic"].optimized.mission.targets[0].arrival
     spread = arrival.mean if arrival.spread is None else arrival.spread
@@ -235,18 +369,24 @@ sample path each iteration (seed base + iteration). Its J* is the best of noisy 
 optimistic; `J_fresh_paths` re-scores its best trajectory on {FRESH_SEEDS} sample paths the
 optimizer never saw (for the deterministic rows it equals J).
 
+Row `at_base` is not optimized: the agents stay at the base all the time (deterministic
+inflow), the score of collecting nothing; report.md repeats the warnings on the rows that are
+degenerate or above it.
+
 {_comparison(table)}
-Stochastic vs deterministic Fourier J*: {relative:+.1%} ({within} 10%); re-scored on fresh
-paths: {relative_fresh:+.1%}.
+Stochastic vs deterministic Fourier J*: {robustness(table)}
 
 Wall time of the Case III Fourier optimization: **{fourier.wall_time_s:.1f} s** for
-{len(fourier.optimized.history)} iterations (stopped: {fourier.optimized.stopped}; the issue's goal
-is under 60 s to convergence).
+{len(fourier.optimized.history)} iterations (stopped: {fourier.optimized.stopped}; {wall_time_goal(table)}).
 
 {markdown_table(table)}
 """ + "\n".join(f"![{f}]({f})\n" for f in figures)
-    return ExperimentOutput(table=table, markdown=body, figures=figures)
+    notes = at_base_notes(table)
+    if {"fourier", "fourier_stochastic"} & set(degenerate_rows(table)):
+        notes.append(f"Stochastic vs deterministic Fourier J*: {robustness(table)}")
+    return ExperimentOutput(table=table, markdown=body, figures=figures, notes=notes)
 
 
-__all__ = ["ITERATIONS", "OptimizedRun", "load_example", "optimized_run", "run_figures",
-           "iteration_budget", "row_of", "fresh_path_mean"]
+__all__ = ["AT_BASE", "ITERATIONS", "OptimizedRun", "load_example", "optimized_run", "run_figures",
+           "iteration_budget", "row_of", "fresh_path_mean", "parked_at_base", "at_base_row",
+           "with_at_base", "at_base_notes", "degenerate_rows", "above_at_base", "stop_phrase"]

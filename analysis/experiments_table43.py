@@ -24,6 +24,25 @@ ELLIPSES = 2
 """Ellipses per agent: the thesis's Figure 4.7 solution."""
 
 
+def _names(rows: list[str]) -> str:
+    """Row names for a sentence: ```a` and `b```."""
+    return " and ".join(f"`{r}`" for r in rows)
+
+
+def against_at_base(table: pd.DataFrame) -> str:
+    """The optimized rows' J against the stay-at-base row's (:data:`optimized.AT_BASE`)."""
+    parked = table.set_index("trajectory").loc[optimized.AT_BASE]
+    above, degenerate = optimized.above_at_base(table), optimized.degenerate_rows(table)
+    below = [str(r) for r in table["trajectory"]
+             if r != optimized.AT_BASE and r not in above and r not in degenerate]
+    parts = ([f"**{_names(above)} above it** (worse than collecting nothing: not a reproduction "
+              "of the thesis's trajectories)"] if above else [])
+    parts += [f"{_names(degenerate)} at it (degenerate, above)"] if degenerate else []
+    parts += [f"{_names(below)} below it"] if below else []
+    return (f"Staying at the base scores J = {parked['J']:.4f} (q J1 + J4, J1 = "
+            f"{parked['J1']:.3f}), with {'; '.join(parts)}.")
+
+
 @register(NAME, "Case II optimized: two ellipses per agent vs Fourier trajectories (thesis "
           "Table 4.3, Figures 4.7-4.8)", examples=("case-ii.toml",))
 def table_4_3(out_dir: Path, quick: bool) -> ExperimentOutput:
@@ -44,38 +63,48 @@ def table_4_3(out_dir: Path, quick: bool) -> ExperimentOutput:
         row["penalty"] = float(run.optimized.history["penalty"].iloc[run.optimized.best_iteration])
         rows.append(row)
         figures += optimized.run_figures(run, out_dir, f"{NAME}-{label}", f"{NAME} {label}")
-    table = pd.DataFrame(rows)
-    J1 = table.set_index("trajectory")["J1"]
+    table = optimized.with_at_base(pd.DataFrame(rows), mission)
+    multiplier = starts["elliptical"].agents[0].motion.multiplier
+    rows_ = table.set_index("trajectory")
+    parked = rows_.loc[optimized.AT_BASE]
+    stops = "; ".join(f"`{label}` {optimized.stop_phrase(rows_.loc[label])}" for label in starts)
     body = f"""\
 Mission `examples/case-ii.toml` (9 targets, 2 agents, T = {mission.horizon:g}{optimized.QUICK_NOTE if quick else ""}; sigma = 0.5,
 mu = 50, beta = 500, r = 0.55, r_B = 0.65 as in the thesis; **the target positions are ours**,
 the thesis shows them only in its figures).
 
 Each row optimizes Theta by the IPA gradient descent (4.38) of `policies.optimize.optimize` with
-its default settings (step nu_0 = 0.05, decay 10) and at most {iterations} iterations, from the
-start curves of `starting_mission`. `elliptical`: {ELLIPSES} ellipses per agent flown in sequence
-(family `ellipses`), each reaching out to the farthest of half of the agent's targets, through
-the base (the family's default aim; `python benchmarks/start_curves.py` compares the aims);
-J includes the penalty M_C sum C_j of (4.76) with M_C = 1, reported apart in `penalty` (the
-legs that join an ellipse to the base when it misses it are described in
-docs/mission-format.md). `fourier`: frequency [1, 1], {optimized.HARMONICS} harmonics, aimed at
-the centroid of the agent's targets. The terms are those of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
+its default settings (step nu_0 = 0.05, decay 10, tolerance 1e-3 over 10 iterations) and at most
+{iterations} iterations, from the start curves of `starting_mission`. `elliptical`: {ELLIPSES}
+ellipses per agent flown in sequence (family `ellipses`), each reaching out to the farthest of
+half of the agent's targets, through the base (the family's default aim; `python
+benchmarks/start_curves.py` compares the aims); J includes the penalty M_C sum C_j of (4.76)
+with M_C = {multiplier:g}, reported apart in `penalty` (the legs that join an ellipse to the base
+when it misses it are described in docs/mission-format.md). `fourier`: frequency [1, 1],
+{optimized.HARMONICS} harmonics, aimed at the centroid of the agent's targets. The terms are those
+of the best evaluated iterate; `J_start` is J of the start curves; `wall_time_s` is the
 optimization's wall time on this shared 2-core machine. `EDMAS_OPT_ITERATIONS` overrides the
-budget.
+budget. Row `at_base` is not optimized: the agents stay at the base all the time, the score of
+collecting nothing (J3 = 0 in the base's range); report.md repeats the warning on rows above it.
 
 {optimized._comparison(table)}
+
+{against_at_base(table)} Stops: {stops}.
 
 {markdown_table(table)}
 **Our numbers differ from the thesis's** (`thesis_` columns, Table 4.3) and are not tuned to
 it. The target layout is ours; the thesis gives neither its start curves, step sizes, iteration
-counts, M_C nor harmonics; and the budget is short, to keep `edmas reproduce` to minutes. For
-scale: a mission in which no target is ever emptied has J1 = 0.5 (X_i = sigma t); ours are
-{J1["elliptical"]:.3f} (elliptical) and {J1["fourier"]:.3f} (Fourier), the thesis's 0.090 and
-0.069. Where J1 stays high the curves have not yet been brought over most targets: a few
-normalized gradient steps from the start curves do not get there (the event-excitation
-problem of Section 3.3, which J3 and J4 only partly solve), and the
-elliptical iterates also spend steps on the stiff penalty (the normalized step has a fixed
-length whatever the penalty's curvature; see docs/optimize.md).
+counts nor harmonics, and calls M_C only "a large multiplier" (after (4.76)): our M_C = {multiplier:g}
+leaves the through-base constraint soft (the elliptical best iterate keeps `penalty`
+{rows_.loc["elliptical", "penalty"]:.3g}). For scale: nothing is collected in row `at_base`,
+J1 = {parked["J1"]:.3f} (X_i = sigma t); ours are {rows_.loc["elliptical", "J1"]:.3f} (elliptical) and
+{rows_.loc["fourier", "J1"]:.3f} (Fourier), the thesis's {rows_.loc["elliptical", "thesis_J1"]:.3f} and
+{rows_.loc["fourier", "thesis_J1"]:.3f}. Where J1 stays high the curves pass over few targets: the
+descent from these start curves ends before reaching most of them (the event-excitation problem
+of Section 3.3, which J3 and J4 only partly solve), and the elliptical iterates also spend steps
+on the stiff penalty (the normalized step has a fixed length whatever the penalty's curvature;
+see docs/optimize.md).
 
 """ + "\n".join(f"![{f}]({f})\n" for f in figures)
-    return ExperimentOutput(table=table, markdown=body, figures=figures)
+    return ExperimentOutput(table=table, markdown=body, figures=figures,
+                            notes=optimized.at_base_notes(table))

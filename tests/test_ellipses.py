@@ -16,6 +16,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -420,10 +421,57 @@ def test_table_4_3_quick(tmp_path):
 
     output = run_experiment(get("table-4.3"), tmp_path, quick=True)
     table = output.table.set_index("trajectory")
-    assert list(table.index) == ["elliptical", "fourier"]
+    assert list(table.index) == ["elliptical", "fourier", "at_base"]
     assert table.loc["elliptical", "thesis_J"] == 0.19 and table.loc["fourier", "thesis_J1"] == 0.069
     assert np.isfinite(table["J"]).all() and (table["penalty"] >= 0).all()
     assert all((tmp_path / f).is_file() for f in output.figures) and len(output.figures) == 6
+    # at_base: the agents parked at the base, simulated here (nothing collected, no idling)
+    parked = table.loc["at_base"]
+    assert parked["J2"] == 0.0 and parked["J3"] == 0.0 and parked["J1"] == pytest.approx(0.5)
+    assert parked["J"] == pytest.approx(0.5 * parked["J1"] + parked["J4"])
+    assert pd.isna(parked["thesis_J"]) and parked["stopped"] == "not optimized"
+    # quick mode: no row delivers data yet and both idle away from the base, so both are above
+    assert (table.loc[["elliptical", "fourier"], "J"] > parked["J"]).all()
+    assert len(output.notes) == 1 and output.notes[0].startswith("**Rows elliptical, fourier are above `at_base`**")
+    assert f"against {parked['J']:.4f} for the agents parked at the base" in output.notes[0]
+    md = output.markdown
+    assert f"Staying at the base scores J = {parked['J']:.4f}" in md
+    assert "**`elliptical` and `fourier` above it**" in md and "not evidence of reproduction" in md
+    assert "`elliptical` used its whole budget of 1 iterations (best iterate 0)" in md
+    assert '"a large multiplier" (after (4.76)): our M_C = 1' in md
+    assert "the budget is short" not in md
+
+
+def _chapter4_table(**rows):
+    """A table of ``table-4.3``/``4.4`` rows: name -> (J, J2, J3, stopped, iterations, best)."""
+    frame = pd.DataFrame([{"trajectory": name, "J": J, "J1": 0.5, "J2": J2, "J3": J3,
+                           "stopped": stopped, "iterations": n, "best_iteration": best,
+                           "thesis_J": 0.2, "J_fresh_paths": J}
+                          for name, (J, J2, J3, stopped, n, best) in rows.items()])
+    return frame
+
+
+def test_table_4_3_messages_follow_the_rows():
+    from analysis.experiments_optimized import _comparison, stop_phrase
+    from analysis.experiments_table43 import against_at_base
+
+    parked = (0.253, 0.0, 0.0, "not optimized", None, None)
+    above = _chapter4_table(elliptical=(0.58, 0.16, 0.49, "iterations", 30, 28),
+                            fourier=(0.32, 0.05, 0.12, "tolerance", 16, 10), at_base=parked)
+    text = against_at_base(above)
+    assert text.startswith("Staying at the base scores J = 0.2530") and "`fourier` above it" in text
+    assert "not evidence of reproduction" in _comparison(above)
+    good = _chapter4_table(elliptical=(0.19, 0.12, 0.05, "iterations", 30, 28),
+                           fourier=(0.18, 0.12, 0.05, "tolerance", 16, 10), at_base=parked)
+    assert "above it" not in against_at_base(good) and "`elliptical` and `fourier` below it" in against_at_base(good)
+    assert "Fourier is at or below the elliptical row), thesis" in _comparison(good)
+    rows = above.set_index("trajectory")
+    assert stop_phrase(rows.loc["elliptical"]) == "used its whole budget of 30 iterations (best iterate 28)"
+    assert stop_phrase(rows.loc["fourier"]).startswith("stopped on the tolerance after 16 iterations "
+                                                       "(best iterate 10;")
+    assert "budget is not what limits it" in stop_phrase(rows.loc["fourier"])
+    assert stop_phrase(pd.Series({"stopped": "no feasible step", "iterations": 3, "best_iteration": 1})) == (
+        "stopped after 3 iterations (no feasible step; best iterate 1)")
 
 
 def test_sequence_start_ellipses_reach_out_to_a_target():

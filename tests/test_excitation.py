@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -193,10 +194,59 @@ def test_table_4_4_quick_columns(tmp_path: Path) -> None:
 
     out = run_experiment(get("table-4.4"), tmp_path, quick=True)
     table = out.table
-    assert list(table["trajectory"]) == ["elliptical", "fourier", "fourier_stochastic"]
     for column in ("J", "J1", "J2", "J_start", "iterations", "stopped", "wall_time_s",
                    "J_fresh_paths", "thesis_J", "thesis_J1", "thesis_J2"):
         assert column in table.columns
-    assert table["thesis_J"].tolist() == [0.35, 0.23, 0.23]
+    assert list(table["trajectory"]) == ["elliptical", "fourier", "fourier_stochastic", "at_base"]
+    assert table["thesis_J"].tolist()[:3] == [0.35, 0.23, 0.23] and pd.isna(table["thesis_J"].iloc[3])
     assert table["J"].notna().all()
     assert "Wall time of the Case III Fourier optimization" in out.markdown
+    parked = table.iloc[3]
+    assert parked["J2"] == 0.0 and parked["J3"] == 0.0 and parked["J1"] == pytest.approx(0.5)
+    # quick mode: the rows idle away from the base (J3 > 0), above at_base; report.md says so
+    from analysis.report import write_report
+
+    assert out.notes == [out.notes[0]] and out.notes[0].startswith(
+        "**Rows elliptical, fourier, fourier_stochastic are above `at_base`**")
+    report = write_report(tmp_path, [(get("table-4.4"), out)], "edmas reproduce table-4.4 --quick").read_text()
+    assert out.notes[0] in report and report.index(out.notes[0]) < report.index("| trajectory |")
+
+
+def _case_iii_table(stochastic_J1: float, J2: float, J3: float):
+    """Rows of ``table-4.4``: all three optimized rows with the given J2, J3, and at_base."""
+    def row(name, J1, J):
+        return {"trajectory": name, "J": J, "J1": J1, "J2": J2, "J3": J3, "thesis_J": 0.23,
+                "J_fresh_paths": J}
+    return pd.DataFrame([row("elliptical", 0.5, 0.254), row("fourier", 0.5, 0.254),
+                         row("fourier_stochastic", stochastic_J1, 0.2424),
+                         {"trajectory": "at_base", "J": 0.254, "J1": 0.5, "J2": 0.0, "J3": 0.0,
+                          "J_fresh_paths": 0.254}])
+
+
+def test_table_4_4_degenerate_comparisons_are_not_meaningful() -> None:
+    from analysis.experiments_optimized import _comparison, at_base_notes, robustness, wall_time_goal
+
+    degenerate = _case_iii_table(0.4772, 0.0, 0.0)
+    text = robustness(degenerate)
+    assert "-4.6%" in text and "**not meaningful**: both rows are degenerate" in text
+    assert "random inflow's J1 (0.4772 against 0.5000)" in text and "within 10%" not in text
+    assert wall_time_goal(degenerate).startswith("**not a measure of** the issue's goal")
+    assert "**not meaningful**: both rows are degenerate" in _comparison(degenerate)
+    assert "**Degenerate optimum in rows elliptical, fourier, fourier_stochastic:**" in _comparison(degenerate)
+    assert "row `at_base`, the agents parked at the base: 0.2540" in _comparison(degenerate)
+    notes = at_base_notes(degenerate)
+    assert notes == ["**Degenerate optimum in rows elliptical, fourier, fourier_stochastic:** the best "
+                     "trajectory stays at the base and delivers no data (J2 = J3 = 0), scoring like row "
+                     "`at_base` (the agents parked at the base, not optimized: J = 0.2540); not a "
+                     "reproduction of the thesis's trajectories."]
+    collecting = _case_iii_table(0.4772, 0.1, 0.05)  # J2 > 0: trajectories that collect
+    collecting.loc[:2, "J"] = [0.24, 0.23, 0.22]
+    collecting.loc[:2, "J_fresh_paths"] = [0.24, 0.23, 0.225]
+    assert robustness(collecting) == "-4.3% (within 10%); re-scored on fresh paths: -2.2%."
+    assert wall_time_goal(collecting) == "the issue's goal is under 60 s to convergence"
+    assert "not meaningful" not in _comparison(collecting) and "Degenerate" not in _comparison(collecting)
+    assert at_base_notes(collecting) == []  # all at or below at_base's 0.254 and collecting
+    idle = _case_iii_table(0.4772, 0.0, 0.3)  # J2 = 0 but idling away from the base: not degenerate
+    idle.loc[:2, "J"] = idle.loc[:2, "J_fresh_paths"] = [0.9, 0.9, 0.88]
+    assert "Degenerate" not in _comparison(idle)
+    assert robustness(idle).endswith("(but `fourier` and `fourier_stochastic` are above row `at_base`).")
