@@ -439,6 +439,19 @@ def _settings(policy: Any, params: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
+def _source_digest(policy: Any) -> str | None:
+    """sha256 of the file that defines the policy's class, so that a resume refuses rows of
+    another version of its code (a plug-in edited between two runs into one folder); None where
+    Python knows no source file."""
+    import inspect
+
+    try:
+        path = inspect.getsourcefile(type(policy))
+    except TypeError:  # a built-in or C class
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+
+
 def _policy_problem(name: str, exc: ValueError) -> str:
     """A policy's ``field: problem`` as the flag that set the field: ``--lookahead``, ``--policy-arg
     KEY`` for the others, ``--policy`` for its name; else the policy's own words."""
@@ -506,7 +519,8 @@ def _run(args: argparse.Namespace) -> int:
 
         name, params, policy = _mrcp_controller(args, mission)
         metrics = MRCP_METRICS
-        config.update(kind="mrcp", policy=name, params=_settings(policy, params))
+        config.update(kind="mrcp", policy=name, params=_settings(policy, params),
+                      policy_source_sha256=_source_digest(policy))
         # the factory itself, not its name: a worker process knows only the built-in and
         # installed policies, not those registered in this one
         fn = functools.partial(mrcp_replication_metrics, mission=mission,

@@ -117,18 +117,30 @@ class MrcpView:
         return np.flatnonzero(s.known[: s.n] & (s.collector[: s.n] < 0))
 
     def targets(self) -> dict[str, np.ndarray]:
-        """Every target seen so far, by global index: ``position`` (n, 2), ``reward`` lambda,
-        ``deadline`` D, ``alpha``, ``radius`` (effective, see :data:`MIN_RADIUS`), ``appears``."""
+        """The targets by global index: ``position`` (n, 2), ``reward`` lambda, ``deadline`` D,
+        ``alpha``, ``radius`` (effective, see :data:`MIN_RADIUS`), ``appears``; NaN in the rows
+        of the targets the controller does not know (yet to appear, or not sensed by any
+        agent): a policy cannot read what its agents could not have seen."""
         s, n = self._s, self._s.n
-        return {"position": _frozen(s.Y[:n]), "reward": _frozen(s.lam[:n]),
-                "deadline": _frozen(s.D[:n]), "alpha": _frozen(s.alpha[:n]),
-                "radius": _frozen(s.radius[:n]), "appears": _frozen(s.appears[:n])}
+        hidden = ~s.known[:n]
+
+        def known(a: np.ndarray) -> np.ndarray:
+            if not hidden.any():
+                return _frozen(a[:n])
+            out = a[:n].astype(float)
+            out[hidden] = np.nan
+            return _frozen(out)
+
+        return {"position": known(s.Y), "reward": known(s.lam), "deadline": known(s.D),
+                "alpha": known(s.alpha), "radius": known(s.radius), "appears": known(s.appears)}
 
     def expecting(self) -> bool:
         """True while a target of the mission is still to appear or random arrivals may still
-        bring one (what a controller waiting for targets needs to know to stop waiting)."""
+        bring one, i.e. before their end (``[arrivals] until`` or the horizon); whether the next
+        one will come in time is not told (what a controller waiting for targets needs to know
+        to stop waiting)."""
         s = self._s
-        return bool(not s.appeared[: s.n].all() or np.isfinite(s._next_arrival))
+        return bool(not s.appeared[: s.n].all() or s.now < s._arrivals_until)
 
     def alarm(self) -> float | None:
         """The time of the controller's pending alarm (:meth:`MrcpSystem.set_alarm`), None when
@@ -288,14 +300,24 @@ class MrcpSystem:
         self._cover(j, self.p0[j], p)
         self.p0[j], self.t0[j] = p, self.now
 
+    def _agent(self, j: int) -> int:
+        """``j`` checked to be an agent's index."""
+        if not (isinstance(j, (int, np.integer)) and 0 <= j < len(self.V)):
+            raise ValueError(f"agent: must be an index in 0..{len(self.V) - 1}, got {j!r}")
+        return int(j)
+
     def set_heading(self, j: int, u: float) -> None:
-        """Command: agent j flies at heading u (radians) at its speed V_j (Section 2.1)."""
+        """Command: agent j flies at heading u (radians) at its speed V_j (Section 2.1); it may
+        leave the mission space. A failed agent ignores commands."""
+        j = self._agent(j)
         if not math.isfinite(u):
             raise ValueError(f"heading: must be finite, got {u}")
         self._set_velocity(j, self.V[j] * np.array([math.cos(u), math.sin(u)]), _MOVING)
 
     def go_home(self, j: int) -> None:
-        """Command: agent j flies straight to the base and stops there (event ``home``)."""
+        """Command: agent j flies straight to the base and stops there (event ``home``). A
+        failed agent ignores commands."""
+        j = self._agent(j)
         self._advance_one(j)
         d = self.base - self.p0[j]
         dist = float(np.hypot(*d))
@@ -310,6 +332,9 @@ class MrcpSystem:
         agent takes to fly :data:`MIN_ALARM` of the space, and after now in any case."""
         if kind not in ALARM_KINDS:
             raise ValueError(f"alarm kind: must be one of {ALARM_KINDS}, got {kind!r}")
+        if not (isinstance(t, (int, float, np.integer, np.floating)) and math.isfinite(t) and t >= self.now):
+            # moved forward, an alarm in the past would re-fire at once, forever
+            raise ValueError(f"alarm time: must be a finite time >= now ({self.now:g}), got {t!r}")
         soonest = self.now + self._shortest_alarm
         self._alarm = (max(t, soonest, math.nextafter(self.now, math.inf)), kind)
         self.replan({"alarm"})

@@ -164,7 +164,7 @@ class Planner:
         """``prune = False`` expands every subtree (no branch and bound, see :meth:`best`)."""
         self.p = params
         self.prune = prune
-        self._n = -1
+        self._n, self._known = -1, (-1, -1)
         self._memo: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
         self._zeta_key: bytes | None = None
 
@@ -172,8 +172,9 @@ class Planner:
 
     def load(self, view: MrcpView) -> None:
         t = view.targets()
-        if len(t["reward"]) != self._n:
-            self._n = len(t["reward"])
+        known = (len(t["reward"]), int(np.isfinite(t["reward"]).sum()))  # targets only become known
+        if known != self._known:
+            self._known, self._n = known, known[0]
             self.Y, self.s = np.array(t["position"]), np.array(t["radius"])
             self.lam, self.Dl = np.array(t["reward"]), np.array(t["deadline"])
             self.alpha, self.appears = np.array(t["alpha"]), np.array(t["appears"])
@@ -185,7 +186,8 @@ class Planner:
         self.V = np.array(view.speeds)
         self.working = view.working()
         self.open = view.open_targets()
-        scale = float(np.ptp(np.vstack((self.Y, view.positions())), axis=0).max()) if self._n else 1.0
+        seen = self.Y[np.isfinite(self.Y[:, 0])]
+        scale = float(np.ptp(np.vstack((seen, view.positions())), axis=0).max()) if self._n else 1.0
         self.tol = 1e-9 * max(scale, 1e-300)
         self.scale = max(scale, 1e-300)
         self._set_zeta()
@@ -202,6 +204,7 @@ class Planner:
             self.zeta[self.open] = sparsity(sub, self.rho[self.open], self.p.gamma,
                                             self.p.neighbours)
         self.cost = self.dist / self.rho[None, :] + self.zeta[None, :]
+        self.cost[np.isnan(self.cost)] = np.inf  # to or from a target not known yet (NaN in the view)
         self._memo.clear()
         self._zeta_key = key
 

@@ -249,6 +249,30 @@ def test_a_failing_policy_is_one_line_naming_its_code(tmp_path, capsys, monkeypa
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_resume_refuses_rows_of_an_edited_policy(tmp_path, capsys, monkeypatch):
+    """The batch records the policy's source file digest: after the plug-in's code changes, the
+    old rows are not mixed with new ones (its name and options alone are the same)."""
+    import importlib
+    import sys
+
+    import policies
+
+    module = tmp_path / "edited_policy.py"
+    module.write_text("from policies.crh import Crh\n\n\nclass Edited(Crh):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(policies, "POLICIES", dict(policies.POLICIES))  # this test's registration only
+    policies.register_policy("edited", importlib.import_module("edited_policy").Edited)
+    args = ["run", str(EXAMPLE), "--policy", "edited", "--replications", "1", "--jobs", "1",
+            "--out", str(tmp_path / "runs")]
+    assert main(args) == 0
+    assert main(args[:5] + ["2", *args[6:]]) == 0  # unchanged code: resumed
+    module.write_text(module.read_text() + "\n# edited\n")
+    assert main(args[:5] + ["3", *args[6:]]) == 2
+    assert "differs in policy_source_sha256" in capsys.readouterr().err
+    assert len(pd.read_csv(tmp_path / "runs" / "runs.csv")) == 2
+    monkeypatch.delitem(sys.modules, "edited_policy")
+
+
 SCRIPT = """\
 import policies
 from analysis.cli import main

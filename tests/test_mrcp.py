@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
-from models.mrcp import KINDS, run_mrcp
+from models.mrcp import KINDS, MrcpView, run_mrcp
 from models.mrcp_spec import MIN_SENSING, MrcpMissionSpec, discount
 from policies import make_policy
 from policies.crh import Crh
@@ -257,6 +257,66 @@ def test_a_subscription_to_a_kind_the_model_does_not_publish_is_refused():
 def test_a_heading_that_is_not_finite_is_refused(u):
     with pytest.raises(ValueError, match=f"^heading: must be finite, got {u}$"):
         run_mrcp(mission_from_dict(BASIC), Scripted(heading=u))
+
+
+class Watcher(Scripted):
+    """Scripted, and keeps what the view shows at each event it hears: (time, kind, target
+    rows of targets() that are not NaN, expecting())."""
+
+    def on_event(self, event, view) -> None:
+        super().on_event(event, view)
+        shown = np.flatnonzero(np.isfinite(view.targets()["reward"])).tolist()
+        self.heard[-1] = (event.time, event.kind, shown, view.expecting())
+
+    def attach(self, system, sim) -> None:
+        super().attach(system, sim)
+        view = MrcpView(system)
+        self.first = (np.flatnonzero(np.isfinite(view.targets()["reward"])).tolist(), view.expecting())
+
+
+def test_the_view_shows_only_targets_the_controller_knows():
+    # BASIC's target 1 appears at t = 30: before that the view has no data of it, and none
+    # either of a target that appeared out of a limited-range agent's reach until it is sensed
+    policy = Watcher(kinds={"arrived", "sensed", "collected"}, heading=-0.75 * math.pi)
+    run_mrcp(mission_from_dict(BASIC), policy)
+    assert policy.first == ([0], True)  # target 1 still to appear: expecting, but not shown
+    assert (30.0, "arrived", [0, 1], False) in policy.heard
+    limited = edit("agents", [{"start": [50, 50], "sensing": 5}])
+    policy = Watcher(kinds={"arrived", "sensed"}, heading=-0.75 * math.pi)
+    run_mrcp(mission_from_dict(limited), policy)
+    arrived = [h for h in policy.heard if h[1] == "arrived"]
+    assert arrived and all(1 not in h[2] for h in arrived)  # appeared, not sensed: hidden
+    assert [h[2] for h in policy.heard if h[1] == "sensed"][0] == [0]
+
+
+def test_expecting_does_not_tell_whether_the_next_random_arrival_comes_in_time():
+    # a rate so low that the first draw is after `until`: expecting() still says True until
+    # then (it used to read the drawn time and say False at once)
+    data = edit("arrivals", {"rate": 1e-9, "reward": [1, 2], "deadline": [10, 20], "until": 100})
+    data["targets"] = data["targets"][:1]
+    policy = Watcher(kinds={"collected"}, heading=-0.75 * math.pi)
+    run_mrcp(mission_from_dict(data), policy)
+    assert policy.first[1] is True
+    (collected,) = policy.heard
+    assert collected[0] < 100 and collected[3] is True
+
+
+@pytest.mark.parametrize("command, message", [
+    (lambda s: s.set_alarm(s.now - 1.0, "horizon"), r"^alarm time: must be a finite time >= now \(0\), got -1\.0$"),
+    (lambda s: s.set_alarm(math.inf, "horizon"), r"^alarm time: must be a finite time >= now \(0\), got inf$"),
+    (lambda s: s.set_alarm("5", "horizon"), r"^alarm time: must be a finite time >= now \(0\), got '5'$"),
+    (lambda s: s.set_heading(7, 0.0), r"^agent: must be an index in 0\.\.0, got 7$"),
+    (lambda s: s.go_home(-1), r"^agent: must be an index in 0\.\.0, got -1$"),
+])
+def test_commands_with_a_bad_time_or_agent_are_refused(command, message):
+    # an alarm in the past used to be moved forward to just after now, so a policy that set
+    # one at every alarm re-fired at once, forever
+    class Commanding(Scripted):
+        def attach(self, system, sim) -> None:
+            command(system)
+
+    with pytest.raises(ValueError, match=message):
+        run_mrcp(mission_from_dict(BASIC), Commanding())
 
 
 def test_a_policy_without_the_protocol_is_refused_before_the_run():
