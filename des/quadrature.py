@@ -253,6 +253,10 @@ def _cell_sums(k: np.ndarray, basis: np.ndarray, c: np.ndarray, cells: int) -> t
 
 
 ADAPTIVE_TOL = 1e-11  # the last two Legendre coefficients of a panel, relative to the integrand
+# a panel's estimated error in a definite integral, against that of |f| (:func:`adaptive_nodes`):
+# J3's, for the score (4.16). At 1e-13 the bisection chased the graded ends' own error (1.1e-12 of
+# J in all) in 37 of the 82 stretches of benchmarks/bench_ipa.py's mission; at 1e-12 in 1
+INTEGRAL_TOL = 1e-12
 ADAPTIVE_ROUNDS = 40  # bisection rounds at most
 ADAPTIVE_GROWTH = 50  # and at most this many times the rule's panels (a noisy integrand stops there)
 RESOLUTION = 1e-10  # panels are not refined below this fraction of max(1, |t|): their nodes see rounding
@@ -270,16 +274,23 @@ def graded_points(point: float, width: float, reach: float) -> np.ndarray:
     return np.concatenate(([point], point - offsets, point + offsets))
 
 
+def _kept(edges0: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The panels of ``edges0`` that its refinement ``edges`` does not cut (a mask over
+    edges0's panels) and where each of them is among the panels of ``edges`` (their indices)."""
+    at = np.searchsorted(edges, edges0)
+    kept = np.diff(at) == 1
+    return kept, at[:-1][kept]
+
+
 def _refill(edges0: np.ndarray, vals0: np.ndarray, edges: np.ndarray, f: Callable[[np.ndarray], np.ndarray],
             order: int) -> np.ndarray:
     """Node values on the panels of ``edges`` (a refinement of ``edges0``): kept from ``vals0``
     on the panels no new edge cuts, from ``f`` on the others."""
-    at = np.searchsorted(edges, edges0)
-    kept = np.diff(at) == 1
+    kept, where = _kept(edges0, edges)
     vals = np.empty((edges.size - 1,) + vals0.shape[1:])
-    vals[at[:-1][kept]] = vals0[kept]
+    vals[where] = vals0[kept]
     new = np.ones(edges.size - 1, bool)
-    new[at[:-1][kept]] = False
+    new[where] = False
     if new.any():
         out = np.asarray(f(panel_points(edges, order)[new].ravel()))
         vals[new] = out.reshape((int(new.sum()),) + vals0.shape[1:])
@@ -293,13 +304,45 @@ def panel_points(edges: np.ndarray, order: int = ORDER) -> np.ndarray:
     return (edges[:-1] + half)[:, None] + half[:, None] * x
 
 
-def _unresolved(vals: np.ndarray, order: int, tol: float) -> np.ndarray:
-    """Panels whose interpolant's last two Legendre coefficients exceed ``tol`` times the
-    integrand's largest value (per component): the rule has not resolved the integrand there."""
-    tail = np.abs(np.einsum("ml,cl...->cm...", _to_legendre(order)[-2:], vals)).max(axis=1)  # (cells, ...)
-    scale = np.abs(vals).max(axis=(0, 1))
-    bad = tail > tol * np.maximum(scale, np.finfo(float).tiny)
-    return bad.reshape(bad.shape[0], -1).any(axis=1)
+def _unresolved(vals: np.ndarray, order: int, tol: float, half: np.ndarray | None = None, span: float = 0.0
+                ) -> np.ndarray:
+    """Whether the rule has not resolved the integrand on each panel, per component: shape
+    (cells, k) for ``vals`` (cells, order, ...), k the size of its trailing shape. Without
+    ``half``: where the interpolant's last two Legendre coefficients exceed ``tol`` times the
+    component's largest value (what a running integral, read inside the panels, needs). With
+    the panels' half widths: where the Gauss rule's error on the panel, estimated from those
+    coefficients and the two before them (:func:`adaptive_nodes`), exceeds ``tol`` times the
+    rule's integral of the component's |f| over the panels, stretched to ``span`` if they are
+    shorter (what a definite integral needs)."""
+    vals = vals.reshape(vals.shape[0], order, -1)
+    coefficients = np.abs(_to_legendre(order)[-4:] @ vals)  # (cells, 4, k): one matrix product
+    tail = np.maximum(coefficients[:, 2], coefficients[:, 3])  # (cells, k)
+    tiny = np.finfo(float).tiny
+    size = np.abs(vals)
+    if half is None:
+        return tail > tol * np.maximum(size.max(axis=(0, 1)), tiny)
+    head = np.maximum(coefficients[:, 0], coefficients[:, 1])
+    decay = np.minimum(tail / np.maximum(head, tiny), 1.0)  # the fall per two degrees
+    h = half[:, None]
+    error = 2.0 * h * np.maximum(tail * decay ** ((order + 1) / 2), tail**2 / np.maximum(size.max(axis=1), tiny))
+    total = (h * (_reference(order)[1] @ size)).sum(axis=0)  # (k,)
+    return error > tol * total * max(1.0, span / (2.0 * half.sum()))
+
+
+def unresolved(values: np.ndarray, a: float, b: float, max_panel: float, *, span: float = 0.0,
+               tol: float = INTEGRAL_TOL, order: int = ORDER, levels: Levels = GRADING_LEVELS) -> np.ndarray:
+    """Which components of integrands known by their ``values`` (n, ...) at the nodes of
+    :func:`nodes` (a, b, ...) the rule's panels do not resolve for a definite integral over
+    [a, b]: :func:`adaptive_nodes`' first test, on all of them at once (bool, shape
+    ``values.shape[1:]``). Where a component is resolved and its path has no kink inside,
+    :func:`adaptive_nodes` would return the rule, so callers skip it (and the evaluations of
+    the integrand it would need to be called with)."""
+    values = np.asarray(values, dtype=float)
+    edges = _edges(a, b, max_panel, levels)
+    vals = values.reshape((edges.size - 1, order) + values.shape[1:])
+    bad = _unresolved(vals, order, tol, 0.5 * np.diff(edges), span)
+    bad &= (np.diff(edges) > RESOLUTION * max(1.0, abs(a), abs(b)))[:, None]
+    return bad.any(axis=0).reshape(values.shape[1:])
 
 
 def running_adaptive(
@@ -325,7 +368,7 @@ def running_adaptive(
 def adaptive_panels(
     values: np.ndarray, f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float, *,
     cuts: np.ndarray = np.empty(0), point: float | None = None, width: float = 0.0, reach: float = 0.0,
-    tol: float = ADAPTIVE_TOL, order: int = ORDER, levels: Levels = GRADING_LEVELS,
+    tol: float = ADAPTIVE_TOL, order: int = ORDER, levels: Levels = GRADING_LEVELS, span: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The panels (edges) on which an integrand known by its ``values`` at the nodes of
     :func:`nodes` (a, b, ...) and by ``f`` elsewhere is resolved, its values at their Gauss
@@ -346,18 +389,66 @@ def adaptive_panels(
     if point is not None:
         extra = np.concatenate((extra, graded_points(point, max(width, smallest), reach)))
     extra = extra[(extra > a) & (extra < b)]
-    bad = _unresolved(vals0, order, tol) & (np.diff(edges0) > smallest)
+    def coarse(vals: np.ndarray, edges: np.ndarray) -> np.ndarray:
+        return _unresolved(vals, order, tol, None if span is None else 0.5 * np.diff(edges), span or 0.0).any(axis=1)
+
+    bad = coarse(vals0, edges0) & (np.diff(edges0) > smallest)
     if extra.size == 0 and not bad.any():
         return edges0, vals0, False
-    edges = np.unique(np.concatenate((edges0, extra)))
-    vals = _refill(edges0, vals0, edges, f, order)
+    edges, vals = edges0, vals0
+    if extra.size:
+        edges = np.unique(np.concatenate((edges0, extra)))
+        vals = _refill(edges0, vals0, edges, f, order)
     for _ in range(ADAPTIVE_ROUNDS):
-        bad = _unresolved(vals, order, tol) & (np.diff(edges) > 2.0 * smallest)
+        if edges is not edges0:  # the rule's own panels were tested above
+            bad = coarse(vals, edges)
+        bad &= np.diff(edges) > 2.0 * smallest
         if not bad.any() or edges.size + bad.sum() > ADAPTIVE_GROWTH * edges0.size:
             break
         finer = np.unique(np.concatenate((edges, 0.5 * (edges[:-1] + edges[1:])[bad])))
         vals, edges = _refill(edges, vals, finer, f, order), finer
     return edges, vals, True
+
+
+def adaptive_nodes(
+    values: np.ndarray, f: Callable[[np.ndarray], np.ndarray], a: float, b: float, max_panel: float, *,
+    cuts: np.ndarray = np.empty(0), span: float = 0.0, tol: float = INTEGRAL_TOL, order: int = ORDER,
+    levels: Levels = GRADING_LEVELS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`nodes` for a definite integral whose integrand may not be smooth on the rule's
+    panels: the nodes t (m,) and weights (m,) of the panels of :func:`adaptive_panels` (the
+    rule's, cut at ``cuts`` and bisected where the integrand, known by its ``values`` at the
+    nodes of :func:`nodes` (a, b, ...) and by ``f`` elsewhere, is not resolved), its values
+    there (m, ...), and for each node its index among the rule's nodes, or -1 for a new time
+    (where ``f`` was evaluated). On the panels the refinement keeps, nodes and weights are the
+    rule's own, to the last bit; where the rule's panels suffice they are the rule.
+
+    The test (:func:`adaptive_panels` with ``span``) estimates the Gauss rule's error on each
+    panel from its interpolant's Legendre coefficients: where the integrand is analytic in the
+    Bernstein ellipse of parameter rho about the panel they fall like rho^-k, the last two (the
+    tail) against the two before them give the fall per two degrees, and the rule, exact to
+    degree 2 ``order`` - 1, errs by about the panel's width times the tail times that fall to
+    the power (``order`` + 1) / 2 (or times tail / max|f| where they do not fall: a kink, or
+    rounding). A panel is bisected where that exceeds ``tol`` times the rule's integral of |f|
+    over [a, b], stretched to ``span`` (the horizon: the mode's integral is one part of the
+    score's). The geometric grading towards the ends (``levels``) keeps its role: towards a
+    singularity just past an end the tails there fall with the distance to it. Callers test
+    the rule's panels first, for several integrands at once (:func:`unresolved`), and call
+    this only where that fails or the path has kinks."""
+    values = np.asarray(values, dtype=float)
+    t0, w0 = nodes(a, b, max_panel, order, levels)
+    edges, vals, refined = adaptive_panels(values, f, a, b, max_panel, cuts=cuts, tol=tol, order=order,
+                                           levels=levels, span=span)
+    if not refined:
+        return t0, w0, values, np.arange(t0.size)
+    kept, where = _kept(_edges(a, b, max_panel, levels), edges)
+    t = panel_points(edges, order)  # the times _refill evaluated f at
+    weights = 0.5 * np.diff(edges)[:, None] * _reference(order)[1]
+    source = np.full(t.shape, -1)
+    t[where] = t0.reshape(-1, order)[kept]
+    weights[where] = w0.reshape(-1, order)[kept]
+    source[where] = np.arange(t0.size).reshape(-1, order)[kept]
+    return t.ravel(), weights.ravel(), vals.reshape((-1,) + values.shape[1:]), source.ravel()
 
 
 def running_adjoint(edges: np.ndarray, omega: np.ndarray, ts: np.ndarray, order: int = ORDER) -> np.ndarray:

@@ -324,7 +324,11 @@ class HarvestingSystem:
         S = self.positions(nodes)
         disks = self.objective.disk_distances(S) if self.delivers else None
         f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], S, disks)
-        self.integrals += f @ weights
+        integrals = f @ weights
+        if self.delivers:  # J3 on panels refined where the rule does not resolve it
+            integrals[2] += self.objective.idling_refinement(self.motions, self.time, t, QUAD_PANEL, weights, disks,
+                                                             f[2])
+        self.integrals += integrals
         if self.segment_listeners:
             segment = Segment(self.time, t, nodes, weights, S, X, Z, Y, self.mode(), disks)
             for callback in self.segment_listeners:

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from des import quadrature
 from models.hull import InverseDistanceMoments, mission_moments
-from models.motion import base_penalty
+from models.motion import Motion, base_penalty
 from models.spec import MissionSpec
 
 
@@ -102,14 +103,16 @@ class Objective:
             j4 = j4 + np.einsum("i,ijn,jn->n", a, Z, self.base_moments.quadratic(S))
         return np.stack((j1, j2, j3, j4 / nz.M_R))
 
-    def disk_distances(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def disk_distances(self, S: np.ndarray, agents: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The distances of the idling product (4.15) at n instants from the positions S
         (N, n, 2): d (M + 1, N, n) from each target, then from the base, and sum log d^+ over
-        them (N, n; -inf where the agent is within some range). Missions with a base only."""
+        them (N, n; -inf where the agent is within some range). Missions with a base only.
+        ``agents``: S holds only these agents' positions (their ranges set d^+)."""
         c = self.disk_centers
+        radii = self.disk_radii if agents is None else self.disk_radii[:, agents]
         d = np.hypot(S[None, :, :, 0] - c[:, None, None, 0], S[None, :, :, 1] - c[:, None, None, 1])
         with np.errstate(divide="ignore"):
-            log_prod = np.log(np.maximum(d - self.disk_radii[:, :, None], 0.0)).sum(axis=0)
+            log_prod = np.log(np.maximum(d - radii[:, :, None], 0.0)).sum(axis=0)
         return d, log_prod
 
     def idling(self, S: np.ndarray, disks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -118,6 +121,43 @@ class Objective:
         so that it cannot overflow."""
         _, log_prod = self.disk_distances(S) if disks is None else disks
         return np.logaddexp(0.0, log_prod).sum(axis=0) / self.norm.M_I
+
+    def idling_refinement(self, motions: list[Motion], a: float, b: float, max_panel: float, weights: np.ndarray,
+                          disks: tuple[np.ndarray, np.ndarray], j3: np.ndarray) -> float:
+        """What int_a^b J3 dt of (4.16) over one mode, with I_j of (4.15), gains on panels where
+        the mode's rule (:func:`des.quadrature.nodes` (a, b, max_panel), its ``weights``) does
+        not resolve it, normalized as J3: 0 where it does (the score is then the rule's to the
+        last bit).
+
+        Within a mode I_j is analytic but can have features narrower than a panel: where agent
+        j's path grazes a range circle, log(1 + Q d^+) (Q the product of the other d^+) has a
+        singularity at a time distance of about sqrt(2 r (d^+ + 1 / Q)) / v, and where a curve
+        turns sharply the position turns on the turn's time scale. The rule's J3 integrand
+        ``j3`` at its nodes (:meth:`integrand`) says whether the rule resolves the integral
+        (:func:`des.quadrature.unresolved`); mostly it does, and nothing is evaluated. Where it
+        does not, or an idle agent's path has a kink inside the mode, each idle agent's I_j
+        (from ``disks``, the rule's :meth:`disk_distances`) is integrated on the panels of
+        :func:`des.quadrature.adaptive_nodes`: cut at the path's kinks, bisected where the
+        Legendre tail of I_j says the rule errs, errors measured against the integrals over
+        the horizon."""
+        log_prod = disks[1]
+        idle = np.flatnonzero(np.isfinite(log_prod).any(axis=1)).tolist()  # out of every range
+        cuts = [motions[j].breakpoints(a, b) for j in idle]
+        if not idle or (not any(c.size for c in cuts)
+                        and not quadrature.unresolved(j3, a, b, max_panel, span=self.spec.horizon)):
+            return 0.0
+        gain = 0.0
+        for j, kinks in zip(idle, cuts):
+            motion, terms = motions[j], np.logaddexp(0.0, log_prod[j])
+
+            def idling(u: np.ndarray, j: int = j, motion: Motion = motion) -> np.ndarray:
+                return np.logaddexp(0.0, self.disk_distances(motion.position(u)[None], [j])[1][0])
+
+            _, w, values, source = quadrature.adaptive_nodes(terms, idling, a, b, max_panel, cuts=kinks,
+                                                             span=self.spec.horizon)
+            if (source < 0).any():
+                gain += w @ values - weights @ terms
+        return gain / self.norm.M_I
 
     def score(self, integrals: np.ndarray, Z_final: np.ndarray) -> dict[str, float]:
         """J and its components from the time integrals of (J1..J4) and Z(T).

@@ -39,10 +39,17 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
+from models.motion import Motion
 from models.simulate import simulate
 
 DISTANCE_GUARDS = ("delta0", "delta+", "base0", "base+")  # events whose guard is d - r
 IDLING_LEVELS = 24  # at most this many graded levels for dJ3: 0.15^24 ~ 1e-20 of a panel
+# dJ3's meshes (PathGradient._idling_meshes): a panel's estimated error in the integral of G or
+# of the velocity, against that of |G| or |v| over the horizon (des.quadrature.adaptive_nodes).
+# Looser than J3's INTEGRAL_TOL: near a range crossing at a mode's end G ~ Q grad d / (1 + Q d^+),
+# which the graded ends integrate to about 1e-9 of that only, and chasing it (at 1e-9 the
+# bisection ran in most idle modes) moved the gradient by 1e-10 to 1e-8; a sharp turn errs by 2e-3
+IDLING_TOL = 1e-7
 CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
 
 
@@ -112,6 +119,62 @@ class PathGradient(ABC):
         return tuple(max(quadrature.GRADING_LEVELS,
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
+
+    def _idling_meshes(self, seg: Segment, idle: list[int], levels: tuple[int, int]
+                       ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """For each idle agent j: the nodes t (m,) on which its dI_j/dTheta (4.15)-(4.16) is
+        integrated over the mode, the weights G (m, 2) that dJ3's sum puts on ds_j/dTheta there
+        (the rule's weight times :meth:`_idling_weights`), each node's index among the nodes of
+        the mode's rule graded ``levels`` deep (:meth:`_idling_levels`), or -1 for a new time,
+        and those nodes.
+
+        dI_j = G . s' has features narrower than a panel inside a mode too: where the path
+        grazes a range circle G spikes (its d^+ / (1 + Q d^+) has a singularity off the real
+        axis, as I_j itself does: :meth:`models.objective.Objective.idling_refinement`), and
+        where a curve turns sharply ds/dTheta does (the phase rate v / |x_rho| peaks). So the
+        mesh is the rule's, cut at the path's kinks and bisected where the Legendre tail of G
+        or of the velocity (whose turning has the singularities of rho(t), hence of ds/dTheta)
+        is large (:func:`des.quadrature.adaptive_nodes`). Both are functions of positions and
+        times only, so both sweeps refine alike. The rule's panels are tested for all the idle
+        agents at once (:func:`des.quadrature.unresolved`); mostly they resolve both, and the
+        mesh is the rule. On a rule graded deeper than the objective's, positions and
+        velocities at its new nodes are interpolated from the nodes' on the deepest end panel
+        (:func:`_on_finer_mesh`); only the refinement's new times are evaluated."""
+        obj, motions = self.system.objective, self.system.motions
+        V = np.concatenate([motions[j].velocity(seg.nodes) for j in idle], axis=1)  # (n, 2 J)
+        if levels == (quadrature.GRADING_LEVELS,) * 2:
+            t3, w3 = seg.nodes, seg.weights
+            S = seg.S[idle]
+            d, log_p = seg.disks[0][:, idle], seg.disks[1][idle]
+        else:
+            t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
+            at = _on_finer_mesh(seg, np.concatenate((seg.S[idle].transpose(1, 0, 2).reshape(seg.nodes.size, -1), V),
+                                                    axis=1), t3)
+            S, V = at[:, : 2 * len(idle)].reshape(t3.size, -1, 2).transpose(1, 0, 2), at[:, 2 * len(idle):]
+            d, log_p = obj.disk_distances(S, idle)
+        values = np.empty((t3.size, len(idle), 4))  # per agent: G and the velocity
+        values[:, :, 2:] = V.reshape(t3.size, len(idle), 2)
+        for k, j in enumerate(idle):
+            values[:, k, :2] = self._idling_weights(j, S[k], 1.0, d[:, k], log_p[k])
+        coarse = quadrature.unresolved(values, seg.start, seg.end, QUAD_PANEL, span=self.system.T, tol=IDLING_TOL,
+                                       levels=levels).any(axis=1)
+        meshes = {}
+        for k, j in enumerate(idle):
+            motion, cuts = motions[j], motions[j].breakpoints(seg.start, seg.end)
+            if not (coarse[k] or cuts.size):
+                meshes[j] = (t3, w3[:, None] * values[:, k, :2], np.arange(t3.size), t3)
+                continue
+
+            def integrand(u: np.ndarray, j: int = j, motion: Motion = motion) -> np.ndarray:
+                S = motion.position(u)
+                d, log_p = obj.disk_distances(S[None], [j])
+                return np.column_stack((self._idling_weights(j, S, 1.0, d[:, 0], log_p[0]), motion.velocity(u)))
+
+            t, w, vals, source = quadrature.adaptive_nodes(values[:, k], integrand, seg.start, seg.end, QUAD_PANEL,
+                                                           cuts=cuts, levels=levels, span=self.system.T,
+                                                           tol=IDLING_TOL)
+            meshes[j] = (t, w[:, None] * vals[:, :2], source, t3)
+        return meshes
 
     def _pass_grading(self, j: int, seg: Segment, w: np.ndarray, dist: np.ndarray) -> dict:
         """How the running integral of grad d . s'_j towards w over the segment is refined
@@ -246,27 +309,32 @@ class IPAEstimator(PathGradient):
         dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
         return np.einsum("nk,nkp->np", rel / dist[:, None], D)
 
-    def _paths(self, seg: Segment, idle: list[int], t3: np.ndarray) -> tuple[list, list, list, list]:
+    def _paths(self, seg: Segment, meshes: dict) -> tuple[list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
-        segment's nodes, then for the ``idle`` agents at the dJ3 nodes t3 (None for the others).
-        The dJ3 mesh is the segment's own unless an end needs deeper grading (rarely); then it
-        only refines the deepest end panel (0.15^8 of a panel wide), so it shares the other
-        nodes, and on that panel the position and s' are interpolated from its nodes, which
-        is exact to rounding there (no new evaluation: a call with no times still costs one)."""
+        segment's nodes, and for the idle agents ds/dTheta on their dJ3 meshes
+        (:meth:`_idling_meshes`; None for the others): kept from the nodes where the mesh's node
+        is one of the rule's, evaluated at its new times. If the rule is graded deeper than the
+        objective's (rarely), its new nodes are on the deepest end panel (0.15^8 of a panel
+        wide), where s' is interpolated from that panel's nodes, which is exact to rounding
+        there (no new evaluation: a call with no times still costs one)."""
         s, nodes = self.system, seg.nodes
         S = list(seg.S)
         D = [None if self.slices[j] is None else self.ds(j, nodes) for j in range(s.N)]
-        S3, D3 = [None] * s.N, [None] * s.N
-        if not idle:
-            return S, D, S3, D3
-        if t3 is nodes:
-            for j in idle:
-                S3[j], D3[j] = S[j], D[j]
-            return S, D, S3, D3
-        for j in idle:
-            at = _on_finer_mesh(seg, np.concatenate((S[j], D[j].reshape(nodes.size, -1)), axis=1), t3)
-            S3[j], D3[j] = at[:, :2], at[:, 2:].reshape(t3.size, 2, self.P)
-        return S, D, S3, D3
+        D3 = [None] * s.N
+        for j, (t, _, source, t3) in meshes.items():
+            on_rule = D[j] if t3 is nodes else _on_finer_mesh(seg, D[j].reshape(nodes.size, -1), t3).reshape(
+                t3.size, 2, self.P)
+            if t is t3:  # the mesh is the rule
+                D3[j] = on_rule
+                continue
+            kept = source >= 0
+            if kept.all():
+                D3[j] = on_rule[source]
+                continue
+            D3[j] = np.empty((t.size, 2, self.P))
+            D3[j][kept] = on_rule[source[kept]]
+            D3[j][~kept] = self.ds(j, t[~kept])
+        return S, D, D3
 
     # ---------------------------------------------------------------- between events
     def _segment(self, seg: Segment) -> None:
@@ -285,12 +353,11 @@ class IPAEstimator(PathGradient):
             # near the mode's ends, often closer than the objective's grading reaches: it depends
             # on positions only, so it is integrated on a mesh graded as deep as needed
             idle = self._idle(seg)
-            t3, w3 = np.empty(0), np.empty(0)
+            meshes = {}
             if idle:
                 levels = self._idling_levels(seg, idle)
-                t3, w3 = ((seg.nodes, seg.weights) if levels == (quadrature.GRADING_LEVELS,) * 2
-                          else quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels))
-            S, D, S3, D3 = self._paths(seg, idle, t3)
+                meshes = self._idling_meshes(seg, idle, levels)
+            S, D, D3 = self._paths(seg, meshes)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
                 """int grad d . s'_j from the segment's start to each node and to its end, from
@@ -320,12 +387,8 @@ class IPAEstimator(PathGradient):
                     dZ.append((rows, int(j), delivered))
                     dY.append((rows, -delivered))
             self.integrals += self._integrals(seg, D, dX, dZ, dY)
-            for j in idle:
-                # the idling product's distances at the dJ3 nodes: the segment's, unless graded deeper
-                d, log_p = seg.disks if t3 is seg.nodes else s.objective.disk_distances(S3[j][None])
-                k = j if t3 is seg.nodes else 0
-                dJ3 = _contract(self._idling_weights(j, S3[j], w3, d[:, k], log_p[k]), D3[j])
-                self.integrals[2] += dJ3 / s.objective.norm.M_I
+            for j, (_, G, _, _) in meshes.items():
+                self.integrals[2] += _contract(G, D3[j]) / s.objective.norm.M_I
         self.dX, self.dZ, self.dY = self.dX.copy(), self.dZ.copy(), self.dY.copy()
         for i, inc in dX.items():
             self.dX[i] += inc[-1]

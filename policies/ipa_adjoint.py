@@ -41,7 +41,7 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
-from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _on_finer_mesh, _per_rate
+from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _per_rate
 
 
 @dataclass
@@ -148,15 +148,16 @@ class AdjointIPAEstimator(PathGradient):
         idle = self._idle(seg)
         if idle:
             levels = self._idling_levels(seg, idle)
-            if levels == (quadrature.GRADING_LEVELS,) * 2:
-                for j in idle:
-                    at_nodes[j] += c3 * self._idling_weights(j, seg.S[j], w, seg.disks[0][:, j], seg.disks[1][j])
-            else:  # graded deeper: positions there from the nodes', as the forward run takes them
-                t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
-                for j in idle:
-                    S3 = _on_finer_mesh(seg, seg.S[j], t3)
-                    d, log_p = obj.disk_distances(S3[None])
-                    self._deeper[j].append((t3, c3 * self._idling_weights(j, S3, w3, d[:, 0], log_p[0])))
+            for j, (t, G, source, t3) in self._idling_meshes(seg, idle, levels).items():
+                # the dJ3 mesh's weights: at the nodes where its node is the rule's, else fresh
+                if t is seg.nodes:  # the mesh is the rule
+                    at_nodes[j] += c3 * G
+                    continue
+                fresh = source < 0 if t3 is seg.nodes else np.ones(t.size, bool)
+                if not fresh.all():
+                    at_nodes[j][source[~fresh]] += c3 * G[~fresh]
+                if fresh.any():
+                    self._deeper[j].append((t[fresh], c3 * G[fresh]))
         self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end, at_nodes, phases))
 
     def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float,

@@ -242,3 +242,59 @@ def test_the_phase_memo_returns_what_a_fresh_solve_does():
     for k in order:
         np.testing.assert_array_equal(motion.rho(times[k]), CurveMotion(shape, 0.8).rho(times[k]))
     assert len(motion._rho_memo) <= CurveMotion.RHO_MEMO
+
+
+SHARP_TURN = {  # docs/ipa.md: a Fourier curve turning by about 100 degrees in 0.03 time units inside a mode
+    "kind": "harvesting", "horizon": 8.0, "space": [[0, 10], [0, 10]],
+    "base": {"position": [5.610, 5.616], "range": 0.6},
+    "targets": [{"position": [7.466, 5.457], "range": 0.6, "collect_rate": 5.0, "initial": 1.0,
+                 "arrival": {"kind": "constant", "rate": 0.5}}],
+    "agents": [{"speed": 1.0, "deliver_rate": 20.0, "motion": {
+        "kind": "fourier", "frequency": [1.0, 1.0], "a": [1.01438], "b": [0.75932, 1.12171],
+        "phase_x": [-0.57508], "phase_y": [-2.85712, -2.83524]}}],
+}
+
+
+def test_idling_integrals_resolve_a_sharp_turn_inside_a_mode():
+    # J3 (4.16) and the forward sweep's integral of dJ3 against scipy's adaptive quad of I_j
+    # (4.15) and of dI_j/dTheta = P / (1 + P) sum_k grad d_k . s' / d_k^+ (formed here from the
+    # distances and ds/dTheta) over the stretches where the agent is out of every range. The
+    # modes' Gauss rule alone was 1.5e-6 off in J3's integral and 2e-3 (relative) in dJ3's on
+    # the mode of the turn; the refined panels (des.quadrature.adaptive_nodes) resolve both
+    mission = mission_from_dict(SHARP_TURN)
+    result, estimator = simulate_with_gradient(mission, sweep="forward")
+    motion, T = estimator.system.motions[0], mission.horizon
+    M_I = estimator.system.objective.norm.M_I
+    centers = np.array([t.position for t in mission.targets] + [mission.base.position])
+    radii = np.array([t.range for t in mission.targets] + [mission.base.range])
+    inside = sorted(iv for w, r in zip(centers, radii) for iv in motion.intervals(w, r, 0.0, T))
+    stretches, start = [], 0.0
+    for lo, hi in inside:
+        if lo > start:
+            stretches.append((start, lo))
+        start = max(start, hi)
+    if start < T:
+        stretches.append((start, T))
+
+    def product(u):
+        t = np.array([u])
+        s = motion.position(t)[0]
+        d = np.hypot(s[0] - centers[:, 0], s[1] - centers[:, 1])
+        return t, s, d, np.prod(d - radii)
+
+    def idling(u):
+        return np.log1p(product(u)[3])
+
+    def didling(u, p):
+        t, s, d, P = product(u)
+        pull = ((s - centers) / (d * (d - radii))[:, None]).sum(axis=0)
+        return P / (1.0 + P) * float(pull @ motion.dposition(t)[0][:, p])
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IntegrationWarning)
+        J3 = sum(quad(idling, a, b, epsabs=1e-14, epsrel=1e-14, limit=1000)[0] for a, b in stretches) / (T * M_I)
+        dJ3 = np.array([sum(quad(didling, a, b, args=(p,), epsabs=1e-14, epsrel=1e-14, limit=1000)[0]
+                            for a, b in stretches) for p in range(estimator.P)]) / M_I
+    assert len(stretches) == 3
+    assert abs(result.summary["J3"] - J3) <= 1e-12 * abs(J3)
+    np.testing.assert_allclose(estimator.integrals[2], dJ3, rtol=0, atol=1e-10 * np.abs(dJ3).max())
