@@ -132,8 +132,13 @@ def test_a_failing_replication_is_recorded_and_the_run_continues(tmp_path, jobs)
 def test_a_result_missing_a_metric_is_an_error_row(tmp_path):
     rows = run_replications(lambda seed: {"J": 1.0}, [0], tmp_path / "runs.csv", METRICS,
                             progress=False)
-    assert rows["error"][0] == "KeyError: 'J1'"
+    assert rows["error"][0] == "ValueError: J1: not in the replication's result (its keys: J)"
     assert rows[list(METRICS)].isna().all().all()
+
+
+def test_a_result_that_is_not_a_mapping_is_an_error_row_saying_so(tmp_path):
+    rows = run_replications(lambda seed: 3.0, [0], tmp_path / "runs.csv", METRICS, progress=False)
+    assert rows["error"][0] == "TypeError: the replication returned float, not a mapping of its metrics"
 
 
 def test_rows_are_appended_as_they_finish(tmp_path):
