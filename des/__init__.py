@@ -1,4 +1,4 @@
-"""The hybrid discrete-event kernel (DESIGN section 2).
+"""The hybrid discrete-event kernel (docs/kernel.md).
 
 Small modules, one idea each: :mod:`des.events` (the immutable event record), :mod:`des.bus`
 (synchronous dispatch to the model and listeners), :mod:`des.trace` (events to a DataFrame),

@@ -1,4 +1,4 @@
-"""The error of a sample path that cannot go on (DESIGN section 2, "Exact event times").
+"""The error of a sample path that cannot go on (docs/kernel.md).
 
 Validation rejects the missions it can recognise as numerically hopeless; what it cannot see
 shows up during the run as a :class:`SimulationError`: events that pile up at one instant (Zeno

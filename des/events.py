@@ -1,4 +1,4 @@
-"""The event record: what happened, when, to whom (DESIGN section 2, "Event bus")."""
+"""The event record: what happened, when, to whom (docs/kernel.md)."""
 
 from __future__ import annotations
 

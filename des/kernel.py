@@ -3,7 +3,7 @@
 A component (an agent, a target) predicts its own next event from the model's current state.
 Its process waits for that time or for a replan signal, whichever comes first; on the timeout
 it publishes the event through the bus, on a signal it predicts again. Events never come from
-a clock: every wake-up time is a predicted event time (DESIGN section 2, "SimPy processes").
+a clock: every wake-up time is a predicted event time (docs/kernel.md).
 
 Simultaneous events: wake-ups are scheduled with a SimPy priority computed from the event
 (kind rank, then target, then agent; see the model's ``rank``), so events predicted for the

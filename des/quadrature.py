@@ -2,7 +2,7 @@
 
 Within a mode of the hybrid system every integrand (p(t), the idling function (4.15), the J4
 integrand (4.20)) is smooth, so composite Gauss-Legendre with a few panels is accurate to near
-machine precision; no time step is involved (DESIGN section 2, "Lazy continuous state").
+machine precision; no time step is involved (docs/kernel.md).
 
 Running integrals come from the values at the rule's nodes (each panel's interpolant,
 integrated: :func:`running`, :class:`CellTable`); :func:`running_adaptive` refines the panels

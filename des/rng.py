@@ -2,7 +2,7 @@
 
 Streams are keyed by a stable name (e.g. ``"arrival/3"``), not by creation order, so adding a
 target does not change the other targets' randomness and common random numbers work across
-policies (DESIGN section 2).
+policies (docs/kernel.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Policies: plug-ins that listen to simulation events and decide (DESIGN.md section 4).
+"""Policies: plug-ins that listen to simulation events and decide (docs/policies.md).
 
 ``make_policy(name, **params)`` builds a policy by name; :func:`policy_names` lists the names.
 Built in: ``crh``, the new CRH controller of thesis Section 2.4 (:mod:`policies.crh`), and
