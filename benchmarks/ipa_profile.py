@@ -27,18 +27,18 @@ PARTS = {  # label -> the functions (file suffix, name) whose cumulative times i
     "  running integrals of grad d . s' (running_adaptive)": [("des/quadrature.py", "running_adaptive")],
     "  closest approaches (closest_time)": [("models/motion.py", "closest_time")],
     "  dJ1, dJ2, dJ4 on the rule (_integrals)": [("policies/ipa.py", "_integrals")],
-    "  dJ3 weights and meshes (_idling_meshes, _idle, _idling_levels)": [
-        ("policies/ipa.py", "_idling_meshes"), ("policies/ipa.py", "_idle"), ("policies/ipa.py", "_idling_levels")],
+    "  dJ3 weights and meshes (_idle_stretches, _idling_meshes)": [
+        ("policies/ipa.py", "_idle_stretches"), ("policies/ipa.py", "_idling_meshes")],
     "estimator at events (on_event)": [("policies/ipa.py", "on_event")],
 }
 ADJOINT_PARTS = {
     "recording between events (_segment)": [("policies/ipa_adjoint.py", "_segment")],
     "  the flows' panels (_flow)": [("policies/ipa_adjoint.py", "_flow")],
     "  J4's parts (_j4_parts)": [("policies/ipa.py", "_j4_parts")],
-    "  dJ3 weights and meshes (_idling_meshes, _idle, _idling_levels)": [
-        ("policies/ipa.py", "_idling_meshes"), ("policies/ipa.py", "_idle"), ("policies/ipa.py", "_idling_levels")],
+    "  dJ3 weights at the nodes (_idle_stretches)": [("policies/ipa.py", "_idle_stretches")],
     "recording at events (on_event)": [("policies/ipa_adjoint.py", "on_event")],
     "the backward sweep (gradient)": [("policies/ipa_adjoint.py", "gradient")],
+    "  dJ3 meshes of the run (_idling_weights_of_run)": [("policies/ipa_adjoint.py", "_idling_weights_of_run")],
     "  the transposed running integrals (running_adjoint)": [("des/quadrature.py", "running_adjoint")],
     "  the contraction with ds/dTheta (dposition_weighted)": [("models/motion.py", "dposition_weighted")],
 }

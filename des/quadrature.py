@@ -304,16 +304,17 @@ def panel_points(edges: np.ndarray, order: int = ORDER) -> np.ndarray:
     return (edges[:-1] + half)[:, None] + half[:, None] * x
 
 
-def _unresolved(vals: np.ndarray, order: int, tol: float, half: np.ndarray | None = None, span: float = 0.0
-                ) -> np.ndarray:
+def _unresolved(vals: np.ndarray, order: int, tol: float, half: np.ndarray | None = None, span: float = 0.0,
+                starts: np.ndarray | None = None) -> np.ndarray:
     """Whether the rule has not resolved the integrand on each panel, per component: shape
     (cells, k) for ``vals`` (cells, order, ...), k the size of its trailing shape. Without
     ``half``: where the interpolant's last two Legendre coefficients exceed ``tol`` times the
     component's largest value (what a running integral, read inside the panels, needs). With
     the panels' half widths: where the Gauss rule's error on the panel, estimated from those
     coefficients and the two before them (:func:`adaptive_nodes`), exceeds ``tol`` times the
-    rule's integral of the component's |f| over the panels, stretched to ``span`` if they are
-    shorter (what a definite integral needs)."""
+    rule's integral of the component's |f| over its stretch, stretched to ``span`` if the
+    stretch is shorter (what a definite integral needs); the panels are those of several
+    stretches in a row if ``starts`` says where each stretch's first panel is (else one)."""
     vals = vals.reshape(vals.shape[0], order, -1)
     coefficients = np.abs(_to_legendre(order)[-4:] @ vals)  # (cells, 4, k): one matrix product
     tail = np.maximum(coefficients[:, 2], coefficients[:, 3])  # (cells, k)
@@ -325,8 +326,12 @@ def _unresolved(vals: np.ndarray, order: int, tol: float, half: np.ndarray | Non
     decay = np.minimum(tail / np.maximum(head, tiny), 1.0)  # the fall per two degrees
     h = half[:, None]
     error = 2.0 * h * np.maximum(tail * decay ** ((order + 1) / 2), tail**2 / np.maximum(size.max(axis=1), tiny))
-    total = (h * (_reference(order)[1] @ size)).sum(axis=0)  # (k,)
-    return error > tol * total * max(1.0, span / (2.0 * half.sum()))
+    total = h * (_reference(order)[1] @ size)  # (cells, k)
+    if starts is None:
+        return error > tol * total.sum(axis=0) * max(1.0, span / (2.0 * half.sum()))
+    stretch = np.maximum(1.0, span / (2.0 * np.add.reduceat(half, starts)))
+    limit = tol * np.add.reduceat(total, starts, axis=0) * stretch[:, None]  # (stretches, k)
+    return error > np.repeat(limit, np.diff(np.append(starts, half.size)), axis=0)
 
 
 def unresolved(values: np.ndarray, a: float, b: float, max_panel: float, *, span: float = 0.0,
@@ -343,6 +348,24 @@ def unresolved(values: np.ndarray, a: float, b: float, max_panel: float, *, span
     bad = _unresolved(vals, order, tol, 0.5 * np.diff(edges), span)
     bad &= (np.diff(edges) > RESOLUTION * max(1.0, abs(a), abs(b)))[:, None]
     return bad.any(axis=0).reshape(values.shape[1:])
+
+
+def unresolved_stretches(values: list[np.ndarray], stretches: list[tuple[float, float, Levels]], max_panel: float,
+                         *, span: float = 0.0, tol: float = INTEGRAL_TOL, order: int = ORDER) -> np.ndarray:
+    """:func:`unresolved` for several stretches (a, b, levels) at once, each with its
+    ``values`` (n_k, ...), all of the same trailing shape: stacked (stretches, ...), each
+    stretch's test as in its own call (to rounding: its integral of |f| is summed in another
+    order), in a few numpy calls for all of them."""
+    edges = [_edges(a, b, max_panel, levels) for a, b, levels in stretches]
+    cells = np.array([e.size - 1 for e in edges])
+    widths = np.concatenate([np.diff(e) for e in edges])
+    starts = np.concatenate(([0], np.cumsum(cells[:-1])))
+    shape = np.shape(values[0])[1:]
+    vals = np.concatenate(values, axis=0).reshape((widths.size, order, -1))
+    bad = _unresolved(vals, order, tol, 0.5 * widths, span, starts)
+    finest = np.repeat([RESOLUTION * max(1.0, abs(a), abs(b)) for a, b, _ in stretches], cells)
+    bad &= (widths > finest)[:, None]
+    return np.logical_or.reduceat(bad, starts, axis=0).reshape((len(stretches),) + shape)
 
 
 def running_adaptive(

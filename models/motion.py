@@ -108,8 +108,9 @@ class Motion(ABC):
         """s(t) with shape ``np.shape(t) + (2,)``."""
 
     @abstractmethod
-    def velocity(self, t: np.ndarray | float) -> np.ndarray:
-        """s'(t) (right derivative at a waypoint)."""
+    def velocity(self, t: np.ndarray | float, phase: object = None) -> np.ndarray:
+        """s'(t) (right derivative at a waypoint); ``phase``: :meth:`phase` of t (or
+        :meth:`join_phases` of several), if kept, so nothing is solved again."""
 
     @abstractmethod
     def intervals(self, w: np.ndarray, r: float, t0: float, t1: float) -> list[Interval]:
@@ -255,7 +256,7 @@ class WaypointMotion(Motion):
         k = self._piece(t)
         return self.P0[k] + self.U[k] * (t - self.T0[k])[..., None]
 
-    def velocity(self, t):
+    def velocity(self, t, phase=None):
         return self.U[self._piece(np.asarray(t, dtype=float))]
 
     def breakpoints(self, t0: float, t1: float) -> np.ndarray:
@@ -765,8 +766,8 @@ class CurveMotion(Motion):
     def position(self, t):
         return self.shape.point(self.rho(t))
 
-    def velocity(self, t):
-        tangent = self.shape.tangent(self.rho(t))
+    def velocity(self, t, phase=None):
+        tangent = self.shape.tangent(self.rho(t) if phase is None else phase[0])
         return self.speed * tangent / np.linalg.norm(tangent, axis=-1, keepdims=True)
 
     @cached_property
@@ -925,7 +926,7 @@ class EllipseSequenceMotion(Motion):
                 out[mask] = self.entry[e] - self.unit[e] * (self.speed * tau)[:, None]
         return out
 
-    def velocity(self, t):
+    def velocity(self, t, phase=None):
         t = np.asarray(t, dtype=float)
         out = np.empty(t.shape + (2,))
         for mask, kind, e, _, tau in self._pieces(t):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,6 +52,24 @@ IDLING_LEVELS = 24  # at most this many graded levels for dJ3: 0.15^24 ~ 1e-20 o
 # bisection ran in most idle modes) moved the gradient by 1e-10 to 1e-8; a sharp turn errs by 2e-3
 IDLING_TOL = 1e-7
 CLOSE_PASS = 2.0  # in panels of flight: closer passes integrate grad d between the nodes too
+
+
+@dataclass
+class IdleStretch:
+    """One agent out of every range for a whole mode, as dJ3's mesh needs it
+    (:meth:`PathGradient._idling_meshes`): the mode's ends and nodes, the agent, the grading levels of dJ3's
+    rule on it (:meth:`PathGradient._idling_levels`), that rule's nodes and weights, and the
+    weights G (n, 2) of dI_j/dTheta (4.15)-(4.16) on ds_j/dTheta at its nodes, for a rule
+    weight of 1 (:meth:`PathGradient._idling_weights`)."""
+
+    start: float
+    end: float
+    mode_nodes: np.ndarray  # the objective's rule on the mode
+    agent: int
+    levels: tuple[int, int]
+    nodes: np.ndarray
+    weights: np.ndarray
+    G: np.ndarray
 
 
 class PathGradient(ABC):
@@ -120,13 +139,36 @@ class PathGradient(ABC):
                          min(quadrature.levels_to_reach(float(w), seg.start, seg.end, QUAD_PANEL) + 1, IDLING_LEVELS))
                      for w in widths.min(axis=0))
 
-    def _idling_meshes(self, seg: Segment, idle: list[int], levels: tuple[int, int]
-                       ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-        """For each idle agent j: the nodes t (m,) on which its dI_j/dTheta (4.15)-(4.16) is
+    def _idle_stretches(self, seg: Segment) -> list[IdleStretch]:
+        """The mode's idle agents (:meth:`_idle`) with dJ3's rule on it, graded as deep as
+        :meth:`_idling_levels` says, and the weights of dI_j/dTheta (4.15)-(4.16) on ds_j/dTheta
+        at its nodes (:meth:`_idling_weights`). On a rule graded deeper than the objective's,
+        positions at its new nodes (on the deepest end panel) are interpolated from the
+        nodes' (:func:`_on_finer_mesh`)."""
+        idle = self._idle(seg)
+        if not idle:
+            return []
+        levels = self._idling_levels(seg, idle)
+        if levels == (quadrature.GRADING_LEVELS,) * 2:
+            t3, w3 = seg.nodes, seg.weights
+            S, (d, log_p) = seg.S[idle], (seg.disks[0][:, idle], seg.disks[1][idle])
+        else:
+            t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
+            positions = seg.S[idle].transpose(1, 0, 2).reshape(seg.nodes.size, -1)
+            at = _on_finer_mesh(seg.start, seg.end, seg.nodes, positions, t3)
+            S = at.reshape(t3.size, -1, 2).transpose(1, 0, 2)
+            d, log_p = self.system.objective.disk_distances(S, idle)
+        return [IdleStretch(seg.start, seg.end, seg.nodes, j, levels, t3, w3,
+                            self._idling_weights(j, S[k], 1.0, d[:, k], log_p[k]))
+                for k, j in enumerate(idle)]
+
+    def _idling_meshes(self, stretches: list[IdleStretch], velocities: list[np.ndarray]
+                       ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """For each idle stretch (:meth:`_idle_stretches`), with its agent's ``velocities``
+        (n, 2) at its mode's nodes: the nodes t (m,) on which its dI_j/dTheta (4.15)-(4.16) is
         integrated over the mode, the weights G (m, 2) that dJ3's sum puts on ds_j/dTheta there
         (the rule's weight times :meth:`_idling_weights`), each node's index among the nodes of
-        the mode's rule graded ``levels`` deep (:meth:`_idling_levels`), or -1 for a new time,
-        and those nodes.
+        the stretch's rule, or -1 for a new time, and those nodes.
 
         dI_j = G . s' has features narrower than a panel inside a mode too: where the path
         grazes a range circle G spikes (its d^+ / (1 + Q d^+) has a singularity off the real
@@ -135,34 +177,26 @@ class PathGradient(ABC):
         mesh is the rule's, cut at the path's kinks and bisected where the Legendre tail of G
         or of the velocity (whose turning has the singularities of rho(t), hence of ds/dTheta)
         is large (:func:`des.quadrature.adaptive_nodes`). Both are functions of positions and
-        times only, so both sweeps refine alike. The rule's panels are tested for all the idle
-        agents at once (:func:`des.quadrature.unresolved`); mostly they resolve both, and the
-        mesh is the rule. On a rule graded deeper than the objective's, positions and
-        velocities at its new nodes are interpolated from the nodes' on the deepest end panel
-        (:func:`_on_finer_mesh`); only the refinement's new times are evaluated."""
+        times only, so both sweeps refine alike. The rules' panels are tested for all the
+        stretches at once (:func:`des.quadrature.unresolved_stretches`: the forward sweep
+        passes one mode's, the adjoint the run's); mostly they resolve both, and the mesh is
+        the rule. On a rule graded deeper than the objective's the velocities at its new nodes
+        are interpolated from the nodes' (:func:`_on_finer_mesh`); only the refinement's new
+        times are evaluated."""
+        if not stretches:
+            return []
         obj, motions = self.system.objective, self.system.motions
-        V = np.concatenate([motions[j].velocity(seg.nodes) for j in idle], axis=1)  # (n, 2 J)
-        if levels == (quadrature.GRADING_LEVELS,) * 2:
-            t3, w3 = seg.nodes, seg.weights
-            S = seg.S[idle]
-            d, log_p = seg.disks[0][:, idle], seg.disks[1][idle]
-        else:
-            t3, w3 = quadrature.nodes(seg.start, seg.end, QUAD_PANEL, levels=levels)
-            at = _on_finer_mesh(seg, np.concatenate((seg.S[idle].transpose(1, 0, 2).reshape(seg.nodes.size, -1), V),
-                                                    axis=1), t3)
-            S, V = at[:, : 2 * len(idle)].reshape(t3.size, -1, 2).transpose(1, 0, 2), at[:, 2 * len(idle):]
-            d, log_p = obj.disk_distances(S, idle)
-        values = np.empty((t3.size, len(idle), 4))  # per agent: G and the velocity
-        values[:, :, 2:] = V.reshape(t3.size, len(idle), 2)
-        for k, j in enumerate(idle):
-            values[:, k, :2] = self._idling_weights(j, S[k], 1.0, d[:, k], log_p[k])
-        coarse = quadrature.unresolved(values, seg.start, seg.end, QUAD_PANEL, span=self.system.T, tol=IDLING_TOL,
-                                       levels=levels).any(axis=1)
-        meshes = {}
-        for k, j in enumerate(idle):
-            motion, cuts = motions[j], motions[j].breakpoints(seg.start, seg.end)
-            if not (coarse[k] or cuts.size):
-                meshes[j] = (t3, w3[:, None] * values[:, k, :2], np.arange(t3.size), t3)
+        values = [np.concatenate((st.G, V if st.nodes is st.mode_nodes
+                                  else _on_finer_mesh(st.start, st.end, st.mode_nodes, V, st.nodes)), axis=1)
+                  for st, V in zip(stretches, velocities)]  # per stretch: G and the velocity
+        coarse = quadrature.unresolved_stretches(values, [(st.start, st.end, st.levels) for st in stretches],
+                                                 QUAD_PANEL, span=self.system.T, tol=IDLING_TOL).any(axis=1)
+        meshes = []
+        for st, vals, bad in zip(stretches, values, coarse.tolist()):
+            j, motion = st.agent, motions[st.agent]
+            cuts = motion.breakpoints(st.start, st.end)
+            if not (bad or cuts.size):
+                meshes.append((st.nodes, st.weights[:, None] * st.G, np.arange(st.nodes.size), st.nodes))
                 continue
 
             def integrand(u: np.ndarray, j: int = j, motion: Motion = motion) -> np.ndarray:
@@ -170,10 +204,10 @@ class PathGradient(ABC):
                 d, log_p = obj.disk_distances(S[None], [j])
                 return np.column_stack((self._idling_weights(j, S, 1.0, d[:, 0], log_p[0]), motion.velocity(u)))
 
-            t, w, vals, source = quadrature.adaptive_nodes(values[:, k], integrand, seg.start, seg.end, QUAD_PANEL,
-                                                           cuts=cuts, levels=levels, span=self.system.T,
-                                                           tol=IDLING_TOL)
-            meshes[j] = (t, w[:, None] * vals[:, :2], source, t3)
+            t, w, refined, source = quadrature.adaptive_nodes(vals, integrand, st.start, st.end, QUAD_PANEL,
+                                                              cuts=cuts, levels=st.levels, span=self.system.T,
+                                                              tol=IDLING_TOL)
+            meshes.append((t, w[:, None] * refined[:, :2], source, st.nodes))
         return meshes
 
     def _pass_grading(self, j: int, seg: Segment, w: np.ndarray, dist: np.ndarray) -> dict:
@@ -322,8 +356,8 @@ class IPAEstimator(PathGradient):
         D = [None if self.slices[j] is None else self.ds(j, nodes) for j in range(s.N)]
         D3 = [None] * s.N
         for j, (t, _, source, t3) in meshes.items():
-            on_rule = D[j] if t3 is nodes else _on_finer_mesh(seg, D[j].reshape(nodes.size, -1), t3).reshape(
-                t3.size, 2, self.P)
+            on_rule = D[j] if t3 is nodes else _on_finer_mesh(
+                seg.start, seg.end, nodes, D[j].reshape(nodes.size, -1), t3).reshape(t3.size, 2, self.P)
             if t is t3:  # the mesh is the rule
                 D3[j] = on_rule
                 continue
@@ -352,11 +386,9 @@ class IPAEstimator(PathGradient):
             # dJ3: dI_j ~ grad d / d^+ rises like 1 / (t - tau) until d^+ ~ 1 / prod(other d^+)
             # near the mode's ends, often closer than the objective's grading reaches: it depends
             # on positions only, so it is integrated on a mesh graded as deep as needed
-            idle = self._idle(seg)
-            meshes = {}
-            if idle:
-                levels = self._idling_levels(seg, idle)
-                meshes = self._idling_meshes(seg, idle, levels)
+            stretches = self._idle_stretches(seg)
+            meshes = dict(zip([st.agent for st in stretches], self._idling_meshes(
+                stretches, [s.motions[st.agent].velocity(seg.nodes) for st in stretches])))
             S, D, D3 = self._paths(seg, meshes)
 
             def moved(j: int, w: np.ndarray) -> np.ndarray:
@@ -500,15 +532,15 @@ def _direction_at(s: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarr
     return unit, float(unit @ v)
 
 
-def _on_finer_mesh(seg: Segment, values: np.ndarray, t3: np.ndarray) -> np.ndarray:
-    """Values (n, k) at the segment's nodes, at the times t3 of a mesh graded deeper
-    (:meth:`IPAEstimator._paths`): kept where t3 is a node, else interpolated on its panel."""
-    nodes = seg.nodes
+def _on_finer_mesh(start: float, end: float, nodes: np.ndarray, values: np.ndarray, t3: np.ndarray) -> np.ndarray:
+    """Values (n, k) at the nodes of a mode's rule on [start, end], at the times t3 of a mesh
+    graded deeper (:meth:`IPAEstimator._paths`): kept where t3 is a node, else interpolated on
+    its panel."""
     idx = np.minimum(np.searchsorted(nodes, t3), nodes.size - 1)
     shared = nodes[idx] == t3
     at = np.empty((t3.size, values.shape[1]))
     at[shared] = values[idx[shared]]
-    at[~shared] = quadrature.interpolate(values, seg.start, seg.end, QUAD_PANEL, t3[~shared])
+    at[~shared] = quadrature.interpolate(values, start, end, QUAD_PANEL, t3[~shared])
     return at
 
 

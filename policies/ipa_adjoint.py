@@ -41,7 +41,7 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
-from policies.ipa import DISTANCE_GUARDS, PathGradient, _direction_at, _per_rate
+from policies.ipa import DISTANCE_GUARDS, IdleStretch, PathGradient, _direction_at, _per_rate
 
 
 @dataclass
@@ -106,7 +106,7 @@ class AdjointIPAEstimator(PathGradient):
         self._c = obj.weights / (T * np.array([nz.M_X, nz.M_X, nz.M_I, nz.M_R]))
         self._c_final = obj.final_weight / (T * nz.M_X) if system.delivers else 0.0
         self._tape: list[_Mode | _Jump] = []
-        self._deeper: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(system.N)]  # dJ3's finer meshes
+        self._idling: list[tuple[int, IdleStretch]] = []  # dJ3's idle stretches, with their modes' places on the tape
         self._last_time = -1.0
         self._swept: tuple[int, np.ndarray] | None = None
 
@@ -121,7 +121,7 @@ class AdjointIPAEstimator(PathGradient):
             return
         M, N = s.M, s.N
         a, w = obj.alpha, seg.weights
-        c1, c2, c3, c4 = self._c
+        c1, c2, _, c4 = self._c
         Qw, Q, QB, grad_s = self._j4_parts(seg)
         agents = [j for j, sl in enumerate(self.slices) if sl is not None]
         at_nodes = {j: (c4 * w)[:, None] * grad_s[j] for j in agents}
@@ -145,19 +145,8 @@ class AdjointIPAEstimator(PathGradient):
                 alpha = a[rows].sum()
                 omega = (c4 * alpha * w * QB[j] if QB is not None else 0.0) - c2 * alpha * w
                 flows.append(self._flow(seg, int(j), s.wB, s.beta[j] / s.rB[j], (rows[:0], rows, 1.0, rows), omega))
-        idle = self._idle(seg)
-        if idle:
-            levels = self._idling_levels(seg, idle)
-            for j, (t, G, source, t3) in self._idling_meshes(seg, idle, levels).items():
-                # the dJ3 mesh's weights: at the nodes where its node is the rule's, else fresh
-                if t is seg.nodes:  # the mesh is the rule
-                    at_nodes[j] += c3 * G
-                    continue
-                fresh = source < 0 if t3 is seg.nodes else np.ones(t.size, bool)
-                if not fresh.all():
-                    at_nodes[j][source[~fresh]] += c3 * G[~fresh]
-                if fresh.any():
-                    self._deeper[j].append((t[fresh], c3 * G[fresh]))
+        # dJ3's meshes are made in the sweep, for all the run's idle stretches at once
+        self._idling.extend((len(self._tape), st) for st in self._idle_stretches(seg))
         self._tape.append(_Mode((lam_X, lam_Z, lam_Y), flows, seg.nodes, seg.end, at_nodes, phases))
 
     def _flow(self, seg: Segment, j: int, target: np.ndarray, k: float,
@@ -208,12 +197,46 @@ class AdjointIPAEstimator(PathGradient):
             self._swept = (len(self._tape), self._sweep())
         return self._swept[1].copy()
 
+    def _idling_weights_of_run(self) -> tuple[dict[int, dict[int, tuple[np.ndarray | slice, np.ndarray]]],
+                                              list[list[tuple[np.ndarray, np.ndarray]]]]:
+        """dJ3's weights on ds/dTheta (4.15)-(4.16) over the run, on the meshes of
+        :meth:`policies.ipa.PathGradient._idling_meshes`, made for all the recorded idle
+        stretches at once: per mode (its place on the tape) and agent, the nodes' rows and
+        the weights there where the mesh's node is one of the mode's nodes, and per agent the
+        new times and their weights. Each agent's velocities at the nodes, which the meshes'
+        test needs, are one evaluation over all its stretches, from the nodes' kept phases."""
+        s, c3 = self.system, self._c[2]
+        velocities: list[np.ndarray | None] = [None] * len(self._idling)
+        for j in {st.agent for _, st in self._idling}:
+            mine = [k for k, (_, st) in enumerate(self._idling) if st.agent == j]
+            motion = s.motions[j]
+            times = [self._idling[k][1].mode_nodes for k in mine]
+            phase = motion.join_phases([self._tape[self._idling[k][0]].phases[j] for k in mine])
+            V = motion.velocity(np.concatenate(times), phase)
+            for k, part in zip(mine, np.split(V, np.cumsum([t.size for t in times[:-1]]))):
+                velocities[k] = part
+        meshes = self._idling_meshes([st for _, st in self._idling], velocities)
+        on_nodes: dict[int, dict[int, tuple[np.ndarray | slice, np.ndarray]]] = {}
+        deeper: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(s.N)]
+        for (place, st), (t, G, source, t3) in zip(self._idling, meshes):
+            j, nodes = st.agent, st.mode_nodes
+            if t is nodes:  # the mesh is the rule
+                on_nodes.setdefault(place, {})[j] = (slice(None), c3 * G)
+                continue
+            fresh = source < 0 if t3 is nodes else np.ones(t.size, bool)
+            if not fresh.all():
+                on_nodes.setdefault(place, {})[j] = (source[~fresh], c3 * G[~fresh])
+            if fresh.any():
+                deeper[j].append((t[fresh], c3 * G[fresh]))
+        return on_nodes, deeper
+
     def _sweep(self) -> np.ndarray:
         """The backward sweep over the tape, then the contraction with ds/dTheta per agent."""
         s, obj = self.system, self.system.objective
         lam_X, lam_Y = np.zeros(s.M), np.zeros(s.M)
         lam_Z = np.broadcast_to(self._c_final * obj.alpha[:, None], (s.M, s.N)).copy()
-        blocks = [[(t, G, None) for t, G in deeper] for deeper in self._deeper]  # (times, G, phase or None)
+        on_nodes, deeper = self._idling_weights_of_run()
+        blocks = [[(t, G, None) for t, G in fresh] for fresh in deeper]  # (times, G, phase or None)
         # every event's positions and velocities, one evaluation per agent; tau' weights G there
         jumps = [item for item in self._tape if isinstance(item, _Jump)]
         event_times = np.array([jump.event.time for jump in jumps])
@@ -223,9 +246,13 @@ class AdjointIPAEstimator(PathGradient):
         at_events = {j: (np.zeros((event_times.size, 2)), s.motions[j].phase(event_times)) for j in guarded}
         e = len(jumps)
         carry = 0.0  # beta handed back by an induced xi+
-        for item in reversed(self._tape):
+        for place in range(len(self._tape) - 1, -1, -1):
+            item = self._tape[place]
             if isinstance(item, _Mode):
                 at_nodes = dict(item.at_nodes)  # the tape stays as recorded: gradient() may be asked again
+                for j, (rows, G) in on_nodes.get(place, {}).items():  # dJ3's
+                    at_nodes[j] = at_nodes[j].copy()
+                    at_nodes[j][rows] += G
                 for f in item.flows:  # lambda(end) . (the states the increment moves)
                     end = lam_X[f.x_rows].sum() + f.z_sign * lam_Z[f.z_rows, f.agent].sum() - lam_Y[f.y_rows].sum()
                     omega = np.append(f.omega, end)
