@@ -441,15 +441,18 @@ def _settings(policy: Any, params: dict[str, Any]) -> dict[str, Any]:
 
 def _source_digest(policy: Any) -> str | None:
     """sha256 of the file that defines the policy's class, so that a resume refuses rows of
-    another version of its code (a plug-in edited between two runs into one folder); None where
-    Python knows no source file."""
+    another version of that file (a plug-in edited between two runs into one folder; the
+    modules it imports or inherits from are not hashed); None where Python knows no source
+    file."""
     import inspect
 
     try:
         path = inspect.getsourcefile(type(policy))
-    except TypeError:  # a built-in or C class
+    except (TypeError, OSError):  # a built-in or C class, a class typed in at the prompt
         return None
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+    if path is None or not Path(path).is_file():  # '<stdin>', a zip import
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _policy_problem(name: str, exc: ValueError) -> str:

@@ -37,7 +37,7 @@ def against_at_base(table: pd.DataFrame) -> str:
              if r != optimized.AT_BASE and r not in above and r not in degenerate]
     parts = ([f"**{_names(above)} above it** (worse than collecting nothing: not a reproduction "
               "of the thesis's trajectories)"] if above else [])
-    parts += [f"{_names(degenerate)} at it (degenerate, above)"] if degenerate else []
+    parts += [f"{_names(degenerate)} at it (degenerate: see the warning above)"] if degenerate else []
     parts += [f"{_names(below)} below it"] if below else []
     return (f"Staying at the base scores J = {parked['J']:.4f} (q J1 + J4, J1 = "
             f"{parked['J1']:.3f}), with {'; '.join(parts)}.")

@@ -423,7 +423,7 @@ def _parse(header: Sequence[str], metrics: Sequence[str], cells: Sequence[str]) 
 def _metric(values: Mapping[str, Any], name: str) -> int | float:
     """``values[name]`` as :func:`_number` reads it; its error names the metric, or says what
     the replication returned instead of a mapping that has it."""
-    if not isinstance(values, Mapping):
+    if not hasattr(values, "keys"):  # a dict, a pandas Series, ...
         raise TypeError(f"the replication returned {type(values).__name__}, not a mapping of its metrics")
     if name not in values:
         have = ", ".join(map(str, values)) or "none"

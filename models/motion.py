@@ -615,7 +615,9 @@ class CurveMotion(Motion):
             n = 4 * self.shape.degree + 1
             rho = np.arange(n) * self.shape.period / n
             g = np.einsum("nk,nk->n", self.shape.point(rho) - w, self.shape.tangent(rho))
-            roots = trig_roots(trig_coefficients(g), period=self.shape.period)
+            # tol = inf: a minimum merging with a maximum (w near a centre of curvature) is a
+            # cluster of near-double roots off the circle; the sign test drops the extras
+            roots = trig_roots(trig_coefficients(g), period=self.shape.period, tol=np.inf)
             if roots.size:
                 mids = 0.5 * (roots + np.append(roots[1:], roots[0] + self.shape.period))
                 gm = np.einsum("nk,nk->n", self.shape.point(mids) - w, self.shape.tangent(mids))

@@ -139,8 +139,9 @@ class MrcpView:
         bring one, i.e. before their end (``[arrivals] until`` or the horizon); whether the next
         one will come in time is not told (what a controller waiting for targets needs to know
         to stop waiting)."""
-        s = self._s
-        return bool(not s.appeared[: s.n].all() or s.now < s._arrivals_until)
+        s, arrivals = self._s, self._s.mission.arrivals
+        random = arrivals is not None and arrivals.rate > 0.0 and s.now < s._arrivals_until
+        return bool(not s.appeared[: s.n].all() or random)
 
     def alarm(self) -> float | None:
         """The time of the controller's pending alarm (:meth:`MrcpSystem.set_alarm`), None when

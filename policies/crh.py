@@ -72,8 +72,8 @@ def check_replan(replan: str, period: float | None) -> None:
         raise ValueError("period: required with replan 'time' (a period > 0)")
     if period is not None and replan != "time":
         raise ValueError(f"period: only applies to replan 'time', got replan {replan!r}")
-    if period is not None and not period > 0:
-        raise ValueError(f"period: the time-driven controller needs a period > 0, got {period}")
+    if period is not None and not (math.isfinite(period) and period > 0):
+        raise ValueError(f"period: the time-driven controller needs a finite period > 0, got {period}")
 
 EVENT_TRIGGERS = frozenset({"collected", "arrived", "sensed", "agent-failed",
                             "multiple-immediate-target", "horizon"})

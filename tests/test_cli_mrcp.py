@@ -273,6 +273,25 @@ def test_a_resume_refuses_rows_of_an_edited_policy(tmp_path, capsys, monkeypatch
     monkeypatch.delitem(sys.modules, "edited_policy")
 
 
+def test_a_policy_without_a_source_file_has_no_digest(monkeypatch):
+    # a class of a script read from '<stdin>' (python - < script.py): inspect names the
+    # source '<stdin>', which is no file; reading it crashed edmas run
+    import linecache
+    import sys
+    import types
+
+    from analysis.cli import _source_digest
+
+    source = "class Typed:\n    pass\n"
+    module = types.ModuleType("typed_in")
+    module.__file__ = "<stdin>"
+    exec(compile(source, "<stdin>", "exec"), module.__dict__)
+    module.Typed.__module__ = "typed_in"
+    monkeypatch.setitem(sys.modules, "typed_in", module)
+    monkeypatch.setitem(linecache.cache, "<stdin>", (len(source), None, source.splitlines(True), "<stdin>"))
+    assert _source_digest(module.Typed()) is None
+
+
 SCRIPT = """\
 import policies
 from analysis.cli import main

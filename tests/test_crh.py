@@ -368,6 +368,8 @@ def test_params_are_checked_and_policies_have_names():
         CrhParams(lookahead=0)
     with pytest.raises(ValueError, match="period"):
         CrhParams(replan="time")
+    with pytest.raises(ValueError, match="^period: the time-driven controller needs a finite period > 0, got inf$"):
+        CrhParams(replan="time", period=math.inf)  # set_alarm refuses an infinite time
     with pytest.raises(ValueError, match="tree: must be one of"):
         CrhParams(tree="leaves")
     with pytest.raises(ValueError, match="headings: must be one of"):

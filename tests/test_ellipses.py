@@ -206,6 +206,21 @@ def test_distance_integral_resolves_a_pass_by_or_through_the_point(off, angle, t
     assert got == pytest.approx(_circle_distance_integral(R, off, tau0, tau1), rel=1e-11, abs=1e-13)
 
 
+@pytest.mark.parametrize("e", [0.0, 1e-8, 1e-4])
+def test_distance_integral_resolves_a_pass_at_a_centre_of_curvature(e):
+    # w at (about) the centre of curvature of a thin ellipse's vertex: the minimum of |s - w|
+    # there merges with a maximum, a cluster of near-double roots of (x - w) . x_rho that
+    # trig_roots' default tolerance dropped (1e-5 off for e <= 1e-8)
+    from scipy.integrate import quad
+    m = CurveMotion(Ellipse((0.0, 0.0), (4.0, 0.1), 0.0), 1.0)
+    w = np.array([4.0 - 0.1**2 / 4.0 * (1.0 + e), 0.0])
+
+    def d(t: float) -> float:
+        return float(np.linalg.norm(m.position(np.array([t]))[0] - w))
+    ref = sum(quad(d, lo, hi, epsabs=1e-15, epsrel=1e-13, limit=2000)[0] for lo, hi in ((-2.0, 0.0), (0.0, 2.0)))
+    assert m.distance_integral(w, -2.0, np.array([2.0]))[0] == pytest.approx(ref, rel=1e-11)
+
+
 @pytest.mark.parametrize("t_pass, off", [(7.3, 1e-3), (7.3, 0.0), (21.0, 1e-4), (8.52, 1e-4), (0.0, 0.0)])
 def test_sequence_distance_integral_resolves_close_passes(t_pass, off):
     # w 1e-3 or 1e-4 beside the path (laps at 7.3 and 21.0, a leg at 8.52) or on it (the base at 0)

@@ -299,6 +299,10 @@ def test_expecting_does_not_tell_whether_the_next_random_arrival_comes_in_time()
     assert policy.first[1] is True
     (collected,) = policy.heard
     assert collected[0] < 100 and collected[3] is True
+    data["arrivals"]["rate"] = 0.0  # no arrival can come
+    policy = Watcher(kinds={"collected"}, heading=-0.75 * math.pi)
+    run_mrcp(mission_from_dict(data), policy)
+    assert policy.first[1] is False
 
 
 @pytest.mark.parametrize("command, message", [

@@ -139,6 +139,11 @@ def test_a_result_missing_a_metric_is_an_error_row(tmp_path):
 def test_a_result_that_is_not_a_mapping_is_an_error_row_saying_so(tmp_path):
     rows = run_replications(lambda seed: 3.0, [0], tmp_path / "runs.csv", METRICS, progress=False)
     assert rows["error"][0] == "TypeError: the replication returned float, not a mapping of its metrics"
+    import pandas as pd  # anything with keys and items by name will do
+
+    rows = run_replications(lambda seed: pd.Series(dict.fromkeys(METRICS, 1.5)), [0], tmp_path / "series.csv",
+                            METRICS, progress=False)
+    assert rows["error"][0] == "" and (rows[list(METRICS)] == 1.5).all().all()
 
 
 def test_rows_are_appended_as_they_finish(tmp_path):
