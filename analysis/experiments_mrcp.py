@@ -356,6 +356,6 @@ def table_2_1_notes(table: pd.DataFrame) -> list[str]:
              "to an integer, as its Table 2.1 appears to measure them), TSPLIB's optima with the others."]
     published = table.loc[table["optimal_from"] != "opt.tour", "instance"].tolist()
     if published:
-        notes.append(f"Published input: `optimal` of {', '.join(published)} is TSPLIB's published optimum "
-                     "(`optimal_from`): TSPLIB gives no optimal tour to measure for it.")
+        notes.append(f"Published input: `optimal` of {', '.join(published)}: TSPLIB's published optimum "
+                     "(`optimal_from`), as TSPLIB gives no optimal tour to measure.")
     return notes

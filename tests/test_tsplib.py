@@ -209,5 +209,5 @@ def test_table_2_1_notes_name_the_published_optima():
     table = pd.DataFrame({"instance": ["eil51", "rat99", "kroB100"],
                           "optimal_from": ["opt.tour", "TSPLIB table", "TSPLIB table"]})
     notes = table_2_1_notes(table)
-    assert "`optimal` of rat99, kroB100 is TSPLIB's published optimum" in notes[-1] and "eil51" not in notes[-1]
+    assert "`optimal` of rat99, kroB100: TSPLIB's published optimum" in notes[-1] and "eil51" not in notes[-1]
     assert len(table_2_1_notes(table.iloc[:1])) == 1  # only measured optima: no published input
