@@ -342,12 +342,8 @@ def unresolved(values: np.ndarray, a: float, b: float, max_panel: float, *, span
     ``values.shape[1:]``). Where a component is resolved and its path has no kink inside,
     :func:`adaptive_nodes` would return the rule, so callers skip it (and the evaluations of
     the integrand it would need to be called with)."""
-    values = np.asarray(values, dtype=float)
-    edges = _edges(a, b, max_panel, levels)
-    vals = values.reshape((edges.size - 1, order) + values.shape[1:])
-    bad = _unresolved(vals, order, tol, 0.5 * np.diff(edges), span)
-    bad &= (np.diff(edges) > RESOLUTION * max(1.0, abs(a), abs(b)))[:, None]
-    return bad.any(axis=0).reshape(values.shape[1:])
+    return unresolved_stretches([np.asarray(values, dtype=float)], [(a, b, levels)], max_panel, span=span,
+                                tol=tol, order=order)[0]
 
 
 def unresolved_stretches(values: list[np.ndarray], stretches: list[tuple[float, float, Levels]], max_panel: float,

@@ -73,6 +73,15 @@ CLOSE_PASS = 2.0
 """In steps of flight: a closer pass by w is graded towards its closest approach (below)."""
 
 
+def _repeated(times: np.ndarray, delta: np.ndarray, shifts: np.ndarray, t0: float, t1: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Passes of one period (``times``, distances ``delta``) repeated at ``shifts`` (lap or cycle
+    starts), those in [t0, t1]."""
+    t = (shifts[:, None] + times).ravel()
+    keep = (t >= t0) & (t <= t1)
+    return t[keep], np.tile(delta, shifts.size)[keep]
+
+
 def _sampled_distance_integral(motion: CurveMotion | EllipseSequenceMotion, w: np.ndarray, a: float, ts: np.ndarray,
                                step: float, cuts: np.ndarray) -> np.ndarray:
     """The integrals of |s(u) - w| from a to each of ``ts`` by Gauss-Legendre on the gaps of
@@ -628,11 +637,8 @@ class CurveMotion(Motion):
 
     def close_passes(self, w: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
         """The times in [t0, t1] at which |s(t) - w| has a local minimum, and the distances."""
-        times, delta = self._lap_passes(w)
         laps = np.arange(np.floor(t0 / self.lap_time), np.floor(t1 / self.lap_time) + 1) * self.lap_time
-        t = (laps[:, None] + times).ravel()
-        keep = (t >= t0) & (t <= t1)
-        return t[keep], np.tile(delta, laps.size)[keep]
+        return _repeated(*self._lap_passes(w), laps, t0, t1)
 
     @cached_property
     def _arc_gradient(self) -> quadrature.CellTable:
@@ -891,11 +897,7 @@ class EllipseSequenceMotion(Motion):
     def close_passes(self, w: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
         """Candidate times in [t0, t1] at which |s(t) - w| has a local minimum (:meth:`_cycle_passes`),
         and the distances."""
-        times, delta = self._cycle_passes(w)
-        shifts = self._cycles(t0, t1)
-        t = (shifts[:, None] + times).ravel()
-        keep = (t >= t0) & (t <= t1)
-        return t[keep], np.tile(delta, shifts.size)[keep]
+        return _repeated(*self._cycle_passes(w), self._cycles(t0, t1), t0, t1)
 
     def penalty_gradient(self) -> np.ndarray:
         """d/dTheta_j of M_C sum_kappa C(Theta_j^kappa) (:func:`base_penalty`), (A.34)-(A.41)."""

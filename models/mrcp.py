@@ -139,9 +139,8 @@ class MrcpView:
         bring one, i.e. before their end (``[arrivals] until`` or the horizon); whether the next
         one will come in time is not told (what a controller waiting for targets needs to know
         to stop waiting)."""
-        s, arrivals = self._s, self._s.mission.arrivals
-        random = arrivals is not None and arrivals.rate > 0.0 and s.now < s._arrivals_until
-        return bool(not s.appeared[: s.n].all() or random)
+        s = self._s
+        return bool(not s.appeared[: s.n].all() or s.now < s._arrivals_until)
 
     def alarm(self) -> float | None:
         """The time of the controller's pending alarm (:meth:`MrcpSystem.set_alarm`), None when
@@ -207,7 +206,7 @@ class MrcpSystem:
         self._rng = RandomStreams(seed).stream("arrivals")
         arr = mission.arrivals
         self._arrivals_until = (min(self.T, arr.until if arr.until is not None else self.T)
-                                if arr is not None else 0.0)
+                                if arr is not None and arr.rate > 0.0 else 0.0)
         self._next_arrival = self._draw_arrival(0.0)
         # sensing coverage of limited-range agents
         self.cells = self.covered = None
@@ -253,7 +252,7 @@ class MrcpSystem:
 
     def _draw_arrival(self, after: float) -> float:
         arr = self.mission.arrivals
-        if arr is None or arr.rate == 0.0:
+        if after >= self._arrivals_until:  # none, at rate 0, or past their end
             return math.inf
         t = after + self._rng.exponential(1.0 / arr.rate)
         return t if t <= self._arrivals_until else math.inf
