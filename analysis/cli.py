@@ -478,38 +478,6 @@ def _settings(policy: Any, params: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
-def _source_digest(policy: Any) -> str | None:
-    """sha256 of the files that define the policy's class and its base classes, so that a
-    resume refuses rows of another version of them (a plug-in, or the class it extends, edited
-    between two runs into one folder; modules it only imports are not hashed); None where
-    Python knows no source file for the class itself."""
-    files: list[Path] = []
-    for cls in type(policy).__mro__[:-1]:  # all but object
-        path = _class_file(cls)
-        if path is None and cls is type(policy):
-            return None
-        if path is not None and path not in files:
-            files.append(path)
-    if len(files) == 1:  # the digest of the one file (as recorded before bases were hashed)
-        return hashlib.sha256(files[0].read_bytes()).hexdigest()
-    digest = hashlib.sha256()
-    for path in files:
-        digest.update(hashlib.sha256(path.read_bytes()).digest())
-    return digest.hexdigest()
-
-
-def _class_file(cls: type) -> Path | None:
-    """The source file defining ``cls``, or None (a built-in or C class, a class typed in at
-    the prompt, '<stdin>', a zip import)."""
-    import inspect
-
-    try:
-        path = inspect.getsourcefile(cls)
-    except (TypeError, OSError):
-        return None
-    return Path(path) if path is not None and Path(path).is_file() else None
-
-
 def _policy_problem(name: str, exc: ValueError) -> str:
     """A policy's ``field: problem`` as the flag that set the field: ``--lookahead``, ``--policy-arg
     KEY`` for the others, ``--policy`` for its name; else the policy's own words."""
@@ -573,12 +541,13 @@ def _run(args: argparse.Namespace) -> int:
     config: dict[str, Any] = {
         "mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest()}
     if mission.kind == "mrcp":
+        from analysis.provenance import policy_source_digest
         from policies import policy_factory
 
         name, params, policy = _mrcp_controller(args, mission)
         metrics = MRCP_METRICS
         config.update(kind="mrcp", policy=name, params=_settings(policy, params),
-                      policy_source_sha256=_source_digest(policy))
+                      policy_source_sha256=policy_source_digest(policy))
         # the factory itself, not its name: a worker process knows only the built-in and
         # installed policies, not those registered in this one
         fn = functools.partial(mrcp_replication_metrics, mission=mission,

@@ -309,6 +309,83 @@ def test_a_resume_refuses_rows_after_the_policy_s_base_class_changed(tmp_path, c
     }, "derived_policy:Derived", "base_policy")
 
 
+def test_a_resume_refuses_rows_after_a_helper_the_policy_imports_changed(tmp_path, capsys, monkeypatch):
+    """The digest covers the modules of the plug-in's own code that it reaches through its
+    globals: a helper function imported by name from a sibling module (it used to resume)."""
+    refused_after_editing(tmp_path, capsys, monkeypatch, {
+        "helper_terms": "def weight(x):\n    return x\n",
+        "helped_policy": ("from helper_terms import weight\nfrom policies.crh import Crh\n\n\n"
+                          "class Helped(Crh):\n    scale = staticmethod(weight)\n"),
+    }, "helped_policy:Helped", "helper_terms")
+
+
+def write_package(root, files: dict[str, str]) -> None:
+    for name, source in files.items():
+        path = root / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(source)
+
+
+def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_path, monkeypatch):
+    """From a folder of code (not an installation), every module of that folder the policy
+    reaches is hashed, transitively, and no installed package (numpy, simpy); a module of the
+    folder it does not reach is not. (The base class Crh's own files are hashed too.)"""
+    import sys
+
+    from analysis.provenance import policy_source_files
+
+    write_package(tmp_path, {
+        "mypkg/__init__.py": "",
+        "mypkg/policy.py": ("import numpy\nimport simpy\nfrom mypkg import terms\nfrom policies.crh import Crh\n\n\n"
+                            "class Mine(Crh):\n    pass\n"),
+        "mypkg/terms.py": "from flat_helper import cost\n",
+        "flat_helper.py": "def cost():\n    return 1\n",
+        "unused.py": "",
+    })
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("mypkg", "mypkg.policy", "mypkg.terms", "flat_helper", "unused"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    import importlib
+
+    import mypkg.policy
+    importlib.import_module("unused")  # imported, but not reached from the policy
+
+    files = policy_source_files(mypkg.policy.Mine())
+    root = tmp_path.resolve()
+    assert {f.relative_to(root).as_posix() for f in files if f.is_relative_to(root)} == {
+        "mypkg/policy.py", "mypkg/terms.py", "flat_helper.py"}
+    import numpy
+    import simpy
+    installed = [Path(m.__file__).resolve().parent for m in (numpy, simpy)]
+    assert not [f for f in files if any(f.is_relative_to(d) for d in installed)]
+
+
+def test_in_an_installation_folder_only_the_policy_s_own_package_is_hashed(tmp_path, monkeypatch):
+    """Code imported from site-packages is hashed within its own top-level package only: a
+    sibling installed module it reaches (another distribution) is not the plug-in's code."""
+    import sys
+
+    import analysis.provenance as provenance
+
+    write_package(tmp_path, {
+        "installed_pkg/__init__.py": "",
+        "installed_pkg/policy.py": ("from installed_pkg.terms import weight\nfrom other_dist import helper\n"
+                                    "from policies.crh import Crh\n\n\nclass Mine(Crh):\n    pass\n"),
+        "installed_pkg/terms.py": "def weight():\n    return 1\n",
+        "other_dist.py": "def helper():\n    return 2\n",
+    })
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("installed_pkg", "installed_pkg.policy", "installed_pkg.terms", "other_dist"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.setattr(provenance, "_installation_dirs", lambda: frozenset({tmp_path.resolve()}))
+    import installed_pkg.policy
+
+    files = provenance.policy_source_files(installed_pkg.policy.Mine())
+    root = tmp_path.resolve()
+    assert [f.relative_to(root).as_posix() for f in files if f.is_relative_to(root)] == [
+        "installed_pkg/policy.py", "installed_pkg/terms.py"]
+
+
 def test_a_policy_without_a_source_file_has_no_digest(monkeypatch):
     # a class of a script read from '<stdin>' (python - < script.py): inspect names the
     # source '<stdin>', which is no file; reading it crashed edmas run
@@ -316,7 +393,7 @@ def test_a_policy_without_a_source_file_has_no_digest(monkeypatch):
     import sys
     import types
 
-    from analysis.cli import _source_digest
+    from analysis.provenance import policy_source_digest
 
     source = "class Typed:\n    pass\n"
     module = types.ModuleType("typed_in")
@@ -325,7 +402,7 @@ def test_a_policy_without_a_source_file_has_no_digest(monkeypatch):
     module.Typed.__module__ = "typed_in"
     monkeypatch.setitem(sys.modules, "typed_in", module)
     monkeypatch.setitem(linecache.cache, "<stdin>", (len(source), None, source.splitlines(True), "<stdin>"))
-    assert _source_digest(module.Typed()) is None
+    assert policy_source_digest(module.Typed()) is None
 
 
 SCRIPT = """\
