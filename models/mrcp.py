@@ -149,8 +149,11 @@ class MrcpView:
         return None if alarm is None else alarm[0]
 
     def unexplored(self) -> np.ndarray:
-        """Centres of the cells of the space no limited-range agent has sensed yet ((k, 2);
-        empty when every agent senses everything)."""
+        """Centres of the cells of the space no limited-range agent has sensed yet in the
+        current sweep ((k, 2); empty when every agent senses everything). Once every cell is
+        sensed, those last sensed before a target could still appear (random arrivals before
+        their end, a target's later ``appears``) are open again: one may have appeared there
+        unsensed. So the cells stay empty only once each was sensed after the last appearance."""
         s = self._s
         if s.cells is None:
             return np.empty((0, 2))
@@ -216,12 +219,15 @@ class MrcpSystem:
             ys = np.arange(y0 + h / 2, y1, h)
             self.cells = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
             self.covered = np.zeros(len(self.cells), bool)
+            self.sensed_at = np.full(len(self.cells), -math.inf)  # the last time each was sensed
             self._cell_margin = h / math.sqrt(2.0)
+        # a cell sensed before this may hold a target that appeared since (_renew_sweep)
+        self._last_appearance = max(self._arrivals_until, max((t.appears for t in mission.targets), default=0.0))
         for i in range(self.n):
             if self.appears[i] == 0.0:
                 self._appear(i)
         for j in range(N):
-            self._cover(j, self.p0[j], self.p0[j])
+            self._cover(j, self.p0[j], self.p0[j], 0.0)
 
     # -- targets --------------------------------------------------------------------------------
 
@@ -270,13 +276,15 @@ class MrcpSystem:
     def _advance(self, t: float) -> None:
         p = self.positions(t)
         for j in np.flatnonzero(np.any(self.vel != 0.0, axis=1)):
-            self._cover(j, self.p0[j], p[j])
+            self._cover(j, self.p0[j], p[j], self.t0[j], t)
         self.p0, self.t0[:] = p, t
         self.now = t
+        self._renew_sweep()
 
-    def _cover(self, j: int, a: np.ndarray, b: np.ndarray) -> None:
+    def _cover(self, j: int, a: np.ndarray, b: np.ndarray, t_a: float, t_b: float | None = None) -> None:
         """Mark the cells every point of which was within agent j's sensing range on the leg
-        a -> b (limited-range agents only)."""
+        a -> b, flown from t_a to t_b (limited-range agents only); a cell's ``sensed_at`` is
+        the time of the leg's closest pass, when it was last in range or before."""
         if self.cells is None or self.mode[j] == _FAILED or not np.isfinite(self.R[j]):
             return
         seg = b - a
@@ -284,7 +292,22 @@ class MrcpSystem:
         rel = self.cells - a
         s = np.clip(rel @ seg / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(rel))
         dist = np.linalg.norm(rel - s[:, None] * seg, axis=1)
-        self.covered |= dist <= self.R[j] - self._cell_margin
+        inside = dist <= self.R[j] - self._cell_margin
+        self.covered |= inside
+        t = t_a + s * ((t_a if t_b is None else t_b) - t_a)
+        self.sensed_at[inside] = np.maximum(self.sensed_at[inside], t[inside])
+
+    def _renew_sweep(self) -> None:
+        """Once every cell is sensed, open again those last sensed before a target could
+        still appear (random arrivals before their end, a later ``appears``): one may have
+        appeared there unsensed, so a limited-range agent does not go home while it may be
+        left (docs/mrcp.md)."""
+        if self.cells is None or not self.covered.all():
+            return
+        self.covered = self.sensed_at >= min(self.now, self._last_appearance)
+        p = self.positions(self.now)
+        for j in range(len(self.V)):
+            self._cover(j, p[j], p[j], self.now)
 
     def _set_velocity(self, j: int, velocity: np.ndarray, mode: int) -> None:
         if self.mode[j] == _FAILED or self.ended:
@@ -297,8 +320,9 @@ class MrcpSystem:
 
     def _advance_one(self, j: int) -> None:
         p = self.p0[j] + self.vel[j] * (self.now - self.t0[j])
-        self._cover(j, self.p0[j], p)
+        self._cover(j, self.p0[j], p, self.t0[j], self.now)
         self.p0[j], self.t0[j] = p, self.now
+        self._renew_sweep()
 
     def _agent(self, j: int) -> int:
         """``j`` checked to be an agent's index."""

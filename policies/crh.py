@@ -457,7 +457,8 @@ class Crh:
 
     def _idle(self, view: MrcpView) -> None:
         """No known target: limited-range agents search the nearest unsensed cell, the others
-        (and all once the space is sensed) head to the base (Section 2.1)."""
+        (and all once the space is sensed, :meth:`MrcpView.unexplored`) head to the base
+        (Section 2.1)."""
         cells = view.unexplored()
         P = view.positions()
         arrival = math.inf

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from models.mission import MissionError, dump_toml, load_mission, mission_from_dict, validate
 from models.mrcp import KINDS, MrcpView, run_mrcp
@@ -131,17 +133,45 @@ def test_the_mission_ends_when_its_last_agent_fails(replan):
 
 @pytest.mark.parametrize("policy", ["crh", "crh-original"])
 @pytest.mark.parametrize("replan", ["event", "time"])
-def test_a_target_appearing_where_nobody_will_sense_it_ends_the_run(policy, replan):
-    # the agent has searched the space and gone home when the target appears out of its range:
-    # nothing more can happen; the time-driven controllers used to re-solve forever
+def test_a_target_appearing_where_the_agent_has_searched_is_still_found(policy, replan):
+    # the agent has sensed the whole space by t = 5, when the target appears out of its range:
+    # it used to go home and wait there for good (the time-driven controllers re-solving for
+    # ever, until that was fixed); the cells sensed before 5 are searched again
     data = {"kind": "mrcp", "space": [[0, 1], [0, 1]], "base": {"position": [0.5, 0.5]},
             "targets": [{"position": [0.59, 0.05], "reward": 1.0, "deadline": 3.0},
                         {"position": [0.05, 0.05], "reward": 10.0, "deadline": 3.0, "appears": 5.0}],
             "agents": [{"start": [0.5, 0.5], "speed": 1.6, "sensing": 0.41}]}
     params = {"replan": "time", "period": 0.05} if replan == "time" else {}
     run = run_mrcp(mission_from_dict(data), make_policy(policy, **params))
-    assert run.summary["tours"] == [[0]] and not run.summary["complete"]
-    assert 5.0 <= run.summary["mission_time"] <= 5.0 + 0.05 + 1e-9 and run.summary["events_total"] < 200
+    assert run.summary["tours"] == [[0, 1]] and run.summary["complete"]
+    sensed = run.events[(run.events["kind"] == "sensed") & (run.events["target"] == 1)]
+    assert len(sensed) == 1 and sensed["time"].iloc[0] > 5.0
+    assert run.summary["events_total"] < 500
+
+
+@pytest.mark.parametrize("x, y, appears", [(10, 30, 100), (50, 90, 300), (90, 10, 500), (10, 90, 500)])
+def test_a_late_target_in_a_searched_cell_is_collected_before_the_horizon(x, y, appears):
+    # positions where the agent, having sensed the target's cell before it appeared, went
+    # home at the end of its sweep and the run went on to T with the target never sensed
+    data = {"kind": "mrcp", "space": [[0, 100], [0, 100]], "horizon": 3000, "base": {"position": [50, 50]},
+            "targets": [{"position": [x, y], "reward": 10, "deadline": 1000, "appears": appears}],
+            "agents": [{"start": [50, 50], "sensing": 20}]}
+    run = run_mrcp(mission_from_dict(data), Crh())
+    assert run.summary["collected"] == 1 and run.summary["complete"]
+    assert run.summary["mission_time"] < 3000
+
+
+@settings(max_examples=30, deadline=None)
+@given(x=st.floats(0, 100), y=st.floats(0, 100), appears=st.floats(0, 800), sensing=st.floats(10, 40),
+       speed=st.floats(0.5, 2))
+def test_a_limited_range_agent_finds_every_target_whenever_it_appears(x, y, appears, sensing, speed):
+    # the search does not end while a cell sensed before the last appearance is left
+    data = {"kind": "mrcp", "space": [[0, 100], [0, 100]], "horizon": 1e5, "base": {"position": [50, 50]},
+            "targets": [{"position": [x, y], "reward": 10, "deadline": 1e4, "appears": appears},
+                        {"position": [95, 5], "reward": 10, "deadline": 1e4}],
+            "agents": [{"start": [50, 50], "sensing": sensing, "speed": speed}]}
+    run = run_mrcp(mission_from_dict(data), Crh())
+    assert run.summary["collected"] == 2 and run.summary["complete"]
 
 
 def test_coincident_targets_of_different_radii_are_all_collected():
