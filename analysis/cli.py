@@ -527,9 +527,12 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
         plot_mrcp_trajectories([(result, mission.name or "mission")], tmp / "trajectories.png",
                                columns=1)
     s = result.summary
+    stalled = ("" if s["ended_by"] == "mission-end" else
+               f"; no mission-end: no event was left at {s['mission_time']:.6g}"
+               + (f", agents {', '.join(map(str, s['in_flight']))} still flying" if s["in_flight"] else ""))
     _say(f"{args.out}: total reward {s['total_reward']:.6g}, {s['collected']} of {s['targets']} "
          f"targets, mission time {s['mission_time']:.6g}, {s['replans']} decisions, "
-         f"{s['wall_time_s']:.3f} s")
+         f"{s['wall_time_s']:.3f} s{stalled}")
     return 0
 
 

@@ -15,7 +15,7 @@ from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
     """One run on ``ax``: the base, the targets (hollow: not collected), each agent's path and
-    start; titled ``title`` (default: the mission's name) and the run's total reward."""
+    start, a cross where an agent failed; titled ``title`` (default: the mission's name) and the run's total reward."""
     system = result.system
     Y = system.Y[: system.n]
     done = system.collector[: system.n] >= 0
@@ -27,6 +27,9 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
         line = agent_line(j)
         ax.plot(path[:, 1], path[:, 2], lw=0.9, label=f"agent {j}", **line)
         ax.plot(path[:1, 1], path[:1, 2], color=line["color"], **START_STYLE)
+        if system.fails[j] <= system.now:  # its path ends where it failed
+            ax.plot(path[-1:, 1], path[-1:, 2], "x", color=line["color"], ms=7, mew=1.6,
+                    label="failure")
     # equal aspect by the limits: a box shrunk to it lets the layout clip the y label
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x", fontsize=8)

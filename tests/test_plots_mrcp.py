@@ -54,6 +54,22 @@ def test_base_and_start_markers_match_the_harvesting_plots(result):
     assert all(s.get_zorder() > base.get_zorder() > p.get_zorder() for s in starts for p in paths)
 
 
+def test_a_failed_agent_s_path_ends_in_a_cross_named_in_the_legend(drawn, tmp_path):
+    from models.mission import mission_from_dict
+    from models.mrcp_spec import mrcp_to_dict
+
+    data = mrcp_to_dict(load_mission(EXAMPLES / "mrcp-random.toml"))
+    data["agents"][0]["fails"] = 40.0
+    failed = run_mrcp(mission_from_dict(data), Crh(lookahead=1))
+    plot_mrcp_trajectories([(failed, "failing")], tmp_path / "f.png", columns=1)
+    (ax,) = drawn[0].axes
+    (cross,) = [line for line in ax.get_lines() if line.get_label() == "failure"]
+    end = failed.paths[0][-1, 1:]
+    assert cross.get_marker() == "x" and tuple(cross.get_xydata()[0]) == tuple(end)
+    assert cross.get_color() == next(line for line in ax.get_lines() if line.get_label() == "agent 0").get_color()
+    assert "failure" in [t.get_text() for t in drawn[0].legends[0].get_texts()]
+
+
 def test_a_given_title_gets_the_reward_below_it(result):
     ax = Figure().add_subplot()
     analysis.plots_mrcp.draw_mrcp(ax, result, "mission 1, original")

@@ -32,6 +32,37 @@ class Farthest(StayHome):
     """Another policy (another qualified name)."""
 
 
+class Wander(StayHome):
+    """Every agent flies east at t = 0 and nothing is ever decided again."""
+
+    def attach(self, system, sim) -> None:
+        self.replans = 1
+        for j in range(system.mission.N):
+            system.set_heading(j, 0.0)
+
+
+def test_a_run_left_with_agents_flying_and_no_event_says_so(tmp_path, capsys, plugins):
+    # open-ended: the agents fly on for ever past their last collection, and the run ends when
+    # no event is left, not at a mission-end; it used to end silently
+    plugins()
+    policies.register_policy("wander", Wander)
+    assert main(["simulate", str(EXAMPLE), "--policy", "wander", "--out", str(tmp_path / "w")]) == 0
+    line = capsys.readouterr().out
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert summary["ended_by"] == "no event left" and summary["in_flight"] == [0, 1]
+    assert not summary["complete"] and "no mission-end" in line and "agents 0, 1 still flying" in line
+    policies.register_policy("stay-home", StayHome)  # parked with targets left: no flight
+    assert main(["simulate", str(EXAMPLE), "--policy", "stay-home", "--out", str(tmp_path / "s")]) == 0
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert summary["ended_by"] == "no event left" and summary["in_flight"] == []
+    line = capsys.readouterr().out
+    assert "no mission-end" in line and "flying" not in line
+    assert main(["simulate", str(EXAMPLE), "--policy", "crh", "--out", str(tmp_path / "c")]) == 0
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary["ended_by"] == "mission-end" and summary["in_flight"] == [] and summary["complete"]
+    assert "no mission-end" not in capsys.readouterr().out
+
+
 @pytest.fixture
 def plugins(monkeypatch):
     """Installed entry points replaced by the given (name, value) pairs; a fresh registry."""
