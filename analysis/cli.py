@@ -536,10 +536,20 @@ def _simulate_mrcp(args: argparse.Namespace, mission: Any) -> int:
     return 0
 
 
+JOBS_PER_CPU = 4
+"""``--jobs`` is at most this many worker processes per CPU (each is a Python process with
+numpy, pandas and the mission: about 75 MB)."""
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.scheduler is not None and args.jobs is not None:
         raise UsageError("--jobs: does not apply with --scheduler (the cluster's workers run the "
                          "replications)")
+    cpus = os.cpu_count() or 1
+    if args.jobs is not None and args.jobs > JOBS_PER_CPU * cpus:
+        raise UsageError(f"--jobs: at most {JOBS_PER_CPU * cpus} on this machine's {cpus} CPUs "
+                         f"({JOBS_PER_CPU} a CPU: more workers only add memory; a cluster is "
+                         "--scheduler)")
     mission = _load_mission(args.mission)
     config: dict[str, Any] = {
         "mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest()}
@@ -654,8 +664,12 @@ def _optimize(args: argparse.Namespace) -> int:
         raise UsageError("--aim: a headings start follows the agents' own paths, it has no aim")
     seed = _seed(args.seed, mission)
     from models.mission import MissionError
-    from policies.optimize import (DEFAULT_AIM, is_stochastic, optimize, search_ellipses,
+    from policies.optimize import (DEFAULT_AIM, MAX_STEP, is_stochastic, optimize, search_ellipses,
                                    starting_mission)
+
+    if args.step > MAX_STEP:
+        raise UsageError(f"--step: at most {MAX_STEP:g} (a first move of {MAX_STEP:g} times the "
+                         f"space's size), got {args.step!r}")
 
     if args.reject and is_stochastic(mission):
         raise UsageError("--reject: applies to deterministic inflow only (with this mission's "
@@ -823,13 +837,17 @@ def _engine(args: argparse.Namespace, mission: Any) -> tuple[str, float | None]:
 def _check_period(period: float, mission: Any) -> None:
     """Refuse a ``--period`` shorter than the MRCP model's :func:`models.mrcp.shortest_alarm`
     (``set_alarm`` raises any earlier alarm to it, so such a period would re-solve at that pace
-    until the mission ends: in effect never)."""
-    from models.mrcp import MIN_ALARM, shortest_alarm
+    until the mission ends: in effect never), or longer than :func:`models.mrcp.longest_period`
+    (the agents' coordinates would overflow)."""
+    from models.mrcp import MAX_PERIOD_FLIGHT, MIN_ALARM, longest_period, shortest_alarm
 
-    shortest = shortest_alarm(mission)
+    shortest, longest = shortest_alarm(mission), longest_period(mission)
     if period < shortest:
         raise UsageError(f"--period: {period!r} is shorter than the shortest action horizon "
                          f"{shortest:.3g} (the fastest agent flying {MIN_ALARM:g} of the space)")
+    if period > longest:
+        raise UsageError(f"--period: {period!r} is longer than {longest:.3g}, the time the fastest "
+                         f"agent takes to fly {MAX_PERIOD_FLIGHT:.0e} times the space")
 
 
 def _seed(given: int | None, mission: Any) -> int:
@@ -981,7 +999,11 @@ def _out_folder(text: str) -> Path:
     if not text:
         raise argparse.ArgumentTypeError("must not be empty")
     path = Path(text)
-    if path.resolve().parent == path.resolve():
+    try:
+        resolved = path.resolve()
+    except (RuntimeError, OSError) as exc:  # a symlink loop (RuntimeError before Python 3.13)
+        raise argparse.ArgumentTypeError(f"cannot write {text!r} ({exc})") from None
+    if resolved.parent == resolved:
         raise argparse.ArgumentTypeError(f"must not be the filesystem root, got {text!r}")
     return path
 

@@ -29,11 +29,11 @@ def steps(horizon: float, dt: float) -> int:
         raise ValueError(f"dt: must be positive, got {dt}")
     if dt > horizon:
         raise ValueError(f"dt: {dt!r} is longer than the mission's horizon {horizon!r}")
-    n = int(np.ceil(horizon / dt - 1e-9))
-    if n > MAX_STEPS:
-        raise ValueError(f"dt: {dt!r} takes {n:.3g} steps over the horizon {horizon!r}, "
+    ratio = horizon / dt  # inf for a subnormal dt
+    if not ratio - 1e-9 <= MAX_STEPS:
+        raise ValueError(f"dt: {dt!r} takes {ratio:.3g} steps over the horizon {horizon!r}, "
                          f"more than {MAX_STEPS:.0e}")
-    return n
+    return int(np.ceil(ratio - 1e-9))
 
 
 class Steppable(Protocol):

@@ -70,6 +70,18 @@ def shortest_alarm(mission: MrcpMissionSpec) -> float:
     return MIN_ALARM * max(x1 - x0, y1 - y0) / max(agent.speed for agent in mission.agents)
 
 
+MAX_PERIOD_FLIGHT = 1e12
+"""A time-driven controller's period is at most the time the fastest agent takes to fly this
+many times the space's larger side: held on one heading for longer, an agent's coordinates
+grow until their squares overflow (1e154 and up) and the event times become NaN."""
+
+
+def longest_period(mission: MrcpMissionSpec) -> float:
+    """The longest re-solving period of a time-driven controller on ``mission``
+    (:data:`MAX_PERIOD_FLIGHT`)."""
+    return MAX_PERIOD_FLIGHT * shortest_alarm(mission) / MIN_ALARM
+
+
 def rank(event: Event) -> int:
     """Order of simultaneous events: kind (the order of :data:`KINDS`), then target, agent."""
     target = -1 if event.target is None else event.target

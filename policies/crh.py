@@ -36,7 +36,7 @@ import numpy as np
 from des.events import Event
 from des.kernel import Simulation
 from models.arguments import check_integer
-from models.mrcp import MrcpSystem, MrcpView
+from models.mrcp import MrcpSystem, MrcpView, longest_period
 from models.mrcp_spec import discount
 from policies.crh_terms import (
     active_targets,
@@ -397,6 +397,9 @@ class Crh:
         self._since_change: tuple[int, list[tuple[float, np.ndarray]]] = (-1, [])  # open count, (t, positions)
 
     def attach(self, system: MrcpSystem, sim: Simulation) -> None:
+        if self.params.replan == "time" and self.params.period > longest_period(system.mission):
+            raise ValueError(f"period: at most {longest_period(system.mission):.3g} on this mission "
+                             f"(models.mrcp.MAX_PERIOD_FLIGHT), got {self.params.period!r}")
         self.system, self.sim = system, sim
         kinds = EVENT_TRIGGERS if self.params.replan == "event" else {"horizon"}
         sim.bus.subscribe(self, kinds=kinds)

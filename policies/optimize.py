@@ -70,6 +70,9 @@ sequence's ellipses, each serving a narrow angular group, do better sent out to 
 that each passes one and excites events (Section 3.3); single curves over a wide group do
 better aimed at the centroid. A ``headings`` start follows the agent's own path (no aim)."""
 MAX_ELLIPSES = 6
+MAX_STEP = 10.0
+"""``step`` (nu_0) is at most this: a first move of ten times the space's size leaves the space
+from anywhere, and far larger ones overflow the curves' coefficients."""
 """The search over E_j (:func:`search_ellipses`) stops at this many ellipses per agent."""
 TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
 HISTORY_COLUMNS = ("iteration", "seed", *TERMS, "grad_norm", "nu", "step", "backtracks", "penalty")
@@ -161,6 +164,9 @@ def optimize(
     for name, value in (("step", step), ("decay", decay), ("min_axis", min_axis)):
         check_real(name, value, above=0.0)
     check_real("tol", tol, at_least=0.0)
+    if step > MAX_STEP:
+        raise ValueError(f"step: at most {MAX_STEP:g} (a first move of {MAX_STEP:g} times the "
+                         f"space's size), got {step!r}")
     theta = theta_of(mission)
     if theta.size == 0:
         raise ValueError("agents: no agent flies an ellipse, a Fourier curve or headings (nothing to optimize)")
@@ -285,6 +291,8 @@ def _feasible(mission: MissionSpec, theta: np.ndarray, proposal: np.ndarray,
     delta = proposal - theta
     for k in range(max_backtracks + 1):
         candidate = theta + delta * 0.5**k
+        if not np.isfinite(candidate).all():  # an overflowing move is no curve
+            continue
         try:
             return candidate, validate(with_theta(mission, candidate)), k
         except MissionError:

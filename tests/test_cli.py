@@ -121,6 +121,11 @@ def test_bad_missions_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, c
     (["run", "{m}", "--out", "{o}", "--replications", "-3"], "--replications"),
     (["run", "{m}", "--out", "{o}", "--replications", "2.0"], "--replications: not an integer: '2.0'"),
     (["run", "{m}", "--out", "{o}", "--replications", "2", "--jobs", "0"], "--jobs"),
+    (["run", "{m}", "--out", "{o}", "--replications", "2", "--jobs", "100000"], "--jobs: at most"),
+    (["simulate", "{m}", "--out", "{o}", "--engine", "time", "--dt", "1e-320"], "takes inf steps"),
+    (["run", "{m}", "--out", "{o}", "--replications", "2", "--engine", "time", "--dt", "5e-324"],
+     "more than 1e+07"),  # subnormal: horizon / dt overflowed int() with a traceback
+    (["optimize", "{m}", "--out", "{o}", "--family", "fourier", "--step", "1e300"], "--step: at most 10"),
     (["run", "{m}", "--out", "{o}"], "--replications"),
     (["reproduce", "no-such-experiment", "--out", "{o}"], "case-i, case-ii, case-iii"),
     (["reproduce", "", "--out", "{o}"], "error: '': unknown experiment"),
@@ -157,7 +162,11 @@ def test_paths_that_cannot_even_be_looked_up_are_one_line(tmp_path, capsys, tiny
     (tmp_path / "dangling").symlink_to(tmp_path / "missing")
     assert main([command, str(tiny), "--out", str(tmp_path / "dangling"), *extra]) == 2
     one_error_line(capsys, "--out: cannot write", "a symbolic link to nothing")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "tiny.toml"]
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")  # resolving it raised RuntimeError
+    for out in ("loop", "loop/sub"):
+        assert main([command, str(tiny), "--out", str(tmp_path / out), *extra]) == 2
+        one_error_line(capsys, "--out: cannot write", "loop")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "loop", "tiny.toml"]
 
 
 def test_a_file_name_that_is_not_utf8_names_the_mission_with_replacement_marks(tmp_path, tiny):

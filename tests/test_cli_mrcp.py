@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict
 from pathlib import Path
 
@@ -81,6 +82,27 @@ def test_time_driven_crh_from_the_command_line(tmp_path):
                  "--period", "2"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["event_counts"]["multiple-immediate-target"] == 0
+
+
+def test_a_period_so_long_that_the_agents_overflow_is_refused(tmp_path, capsys):
+    """A --period of 1e300: held on its heading that long, an agent's coordinates overflowed
+    and the run spun on NaN event times for ever. The CLI and the controller refuse it; a
+    period just under the bound runs."""
+    from models.mission import load_mission
+    from models.mrcp import MAX_PERIOD_FLIGHT, run_mrcp
+
+    mission = load_mission(EXAMPLE)
+    (x0, x1), (y0, y1) = mission.space
+    longest = MAX_PERIOD_FLIGHT * max(x1 - x0, y1 - y0) / max(a.speed for a in mission.agents)
+    assert main(["simulate", str(EXAMPLE), "--out", str(tmp_path / "never"), "--replan", "time",
+                 "--period", "1e300"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("edmas: error: --period: 1e+300 is longer than")
+    assert f"{longest:.3g}" in err and list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match=r"^period: at most"):
+        run_mrcp(mission, Crh(replan="time", period=longest * 1.01))
+    run = run_mrcp(mission, Crh(replan="time", period=longest * 0.99))
+    assert math.isfinite(run.summary["mission_time"]) and run.summary["collected"] == run.summary["targets"]
 
 
 def test_a_period_under_the_shortest_alarm_is_refused(tmp_path, capsys):
