@@ -43,6 +43,19 @@ def agent_line(j: int) -> dict[str, Any]:
             "ls": AGENT_LINESTYLES[j // len(colors) % len(AGENT_LINESTYLES)]}
 
 
+MAX_LEGEND_AGENTS = 12
+"""Up to this many agents the legends name each one; beyond, one entry stands for them all (a
+legend of 100 agents squeezed the axes to nothing)."""
+
+
+def agent_label(j: int, n_agents: int) -> str | None:
+    """Agent j's legend label among ``n_agents``: ``agent j``, or past
+    :data:`MAX_LEGEND_AGENTS` agents one label for them all, on agent 0's path."""
+    if n_agents <= MAX_LEGEND_AGENTS:
+        return f"agent {j}"
+    return f"agents 0-{n_agents - 1} (a style each)" if j == 0 else None
+
+
 def start_key() -> Line2D:
     """The legend's key of the start markers (each drawn in its agent's colour)."""
     return Line2D([], [], color=AGENT_COLOR, label="start", **START_STYLE)
@@ -75,7 +88,7 @@ def plot_trajectories(result: Any, path: Path) -> None:
                                 color=BASE_COLOR, label="base range"))
     for j, positions in enumerate(result.paths):
         line = agent_line(j)
-        ax.plot(positions[:, 0], positions[:, 1], lw=1.2, label=f"agent {j}", **line)
+        ax.plot(positions[:, 0], positions[:, 1], lw=1.2, label=agent_label(j, mission.N), **line)
         ax.plot(positions[:1, 0], positions[:1, 1], color=line["color"], **START_STYLE)
     pad = 0.03 * max(x1 - x0, y1 - y0)
     ax.set_xlim(x0 - pad, x1 + pad)

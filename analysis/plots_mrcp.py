@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatter
 
 from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure, _save,
-                            agent_line, start_key)
+                            agent_label, agent_line, start_key)
 
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
@@ -25,7 +25,7 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
             label="target, not collected")
     for j, path in enumerate(result.paths):
         line = agent_line(j)
-        ax.plot(path[:, 1], path[:, 2], lw=0.9, label=f"agent {j}", **line)
+        ax.plot(path[:, 1], path[:, 2], lw=0.9, label=agent_label(j, len(result.paths)), **line)
         ax.plot(path[:1, 1], path[:1, 2], color=line["color"], **START_STYLE)
         if system.fails[j] <= system.now:  # its path ends where it failed
             ax.plot(path[-1:, 1], path[-1:, 2], "x", color=line["color"], ms=7, mew=1.6,

@@ -82,3 +82,20 @@ def test_convergence_has_integer_iteration_ticks(drawn, tmp_path):
     ticks = [t for t in ax.get_xticks() if low <= t <= high]
     assert ticks == [0, 1, 2, 3, 4]
     assert matplotlib.image.imread(tmp_path / "c.png").shape[1] >= 720
+
+
+@pytest.mark.parametrize("agents, keys", [(12, 12), (100, 1)])
+def test_many_agents_share_one_legend_entry_and_the_axes_keep_their_size(agents, keys, drawn, tmp_path):
+    """Up to MAX_LEGEND_AGENTS agents the legend names each; 100 names squeezed the axes to
+    nothing (matplotlib warned that constrained_layout was not applied), so past it one entry
+    stands for them all, and the trajectories keep a real plotting area."""
+    mission = load_mission(EXAMPLES / "case-i.toml")
+    mission = replace(mission, agents=mission.agents[:1] * agents)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_trajectories(simulate(mission, seed=0), tmp_path / "t.png")
+    (ax,) = drawn[0].axes
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len([label for label in labels if label.startswith("agent")]) == keys
+    width = ax.get_position().width * drawn[0].get_figwidth()
+    assert width > 2.5  # inches, of the 6-inch figure
