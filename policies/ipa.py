@@ -344,9 +344,7 @@ class IPAEstimator(PathGradient):
                            ) -> np.ndarray:
         """d |s_j(t) - w| / dTheta from positions S (n, 2) and ds/dTheta D (n, 2, P): (n, P)
         (``dist``: |S - w| if known)."""
-        rel = S - w
-        dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
-        return np.einsum("nk,nkp->np", rel / dist[:, None], D)
+        return np.einsum("nk,nkp->np", distance_gradient(S - w, dist), D)
 
     def _paths(self, seg: Segment, meshes: dict) -> tuple[list, list, list]:
         """Per agent: positions (the segment's) and ds/dTheta (None for waypoints) at the
@@ -528,6 +526,16 @@ def _per_rate(d_guard: np.ndarray, rate: float) -> np.ndarray:
     d_guard = np.asarray(d_guard, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(d_guard == 0.0, 0.0, d_guard / rate)
+
+
+def distance_gradient(rel: np.ndarray, dist: np.ndarray | None = None) -> np.ndarray:
+    """grad |x| at the rows x of ``rel`` (n, 2): x / |x| (``dist``: |x| if known), and 0 where
+    x = 0, the symmetric subgradient at the cone's apex. An agent passing exactly over a
+    centre has no gradient of d there, at one instant of no weight in the integrals; a
+    quadrature node that falls on it (a pass centred in a one-panel mode) was NaN."""
+    dist = np.hypot(rel[:, 0], rel[:, 1]) if dist is None else dist
+    positive = dist > 0.0
+    return np.divide(rel, np.where(positive, dist, 1.0)[:, None]) * positive[:, None]
 
 
 def _direction_at(s: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:

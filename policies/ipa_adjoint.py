@@ -41,7 +41,7 @@ import numpy as np
 from des import quadrature
 from des.events import Event
 from models.harvesting import QUAD_PANEL, HarvestingSystem, HarvestingView, Mode, Segment
-from policies.ipa import DISTANCE_GUARDS, IdleStretch, PathGradient, _direction_at, _per_rate
+from policies.ipa import DISTANCE_GUARDS, IdleStretch, PathGradient, _direction_at, _per_rate, distance_gradient
 
 
 @dataclass
@@ -157,8 +157,7 @@ class AdjointIPAEstimator(PathGradient):
         motion = self.system.motions[j]
 
         def direction(u: np.ndarray, S: np.ndarray | None = None) -> np.ndarray:
-            rel = (motion.position(u) if S is None else S) - target
-            unit = rel / np.hypot(rel[:, 0], rel[:, 1])[:, None]
+            unit = distance_gradient((motion.position(u) if S is None else S) - target)
             return np.column_stack((unit, np.einsum("nk,nk->n", unit, motion.velocity(u))))
 
         values = direction(seg.nodes, seg.S[j])  # the nodes' phase is memoized: no new solve

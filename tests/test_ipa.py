@@ -9,6 +9,7 @@ finite differences, and against the other.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -298,3 +299,25 @@ def test_idling_integrals_resolve_a_sharp_turn_inside_a_mode():
     assert len(stretches) == 3
     assert abs(result.summary["J3"] - J3) <= 1e-12 * abs(J3)
     np.testing.assert_allclose(estimator.integrals[2], dJ3, rtol=0, atol=1e-10 * np.abs(dJ3).max())
+
+
+def test_a_pass_over_the_base_centre_at_a_node_has_a_finite_gradient():
+    """With a base range of 1e-4 the ellipse start passes the base's centre in a mode shorter
+    than a panel, whose middle Gauss node falls on the pass: grad d there was 0 / 0 and the
+    whole gradient NaN (the optimizer stopped at once). It is now 0 at the cone's apex, and
+    the gradient matches central differences (h = 1e-7, where they have converged)."""
+    from models.mission import load_mission
+    from policies.optimize import starting_mission
+
+    data = load_mission(Path(__file__).resolve().parents[1] / "examples" / "case-i.toml")
+    mission = starting_mission(replace(data, base=replace(data.base, range=1e-4)), "ellipse")
+    theta = theta_of(mission)
+    fd = np.empty_like(theta)
+    for k in range(theta.size):
+        step = np.eye(theta.size)[k] * 1e-7
+        fd[k] = (simulate(with_theta(mission, theta + step), plot_samples=0).summary["J"]
+                 - simulate(with_theta(mission, theta - step), plot_samples=0).summary["J"]) / 2e-7
+    for sweep in ("adjoint", "forward"):
+        gradient = simulate_with_gradient(mission, sweep=sweep)[1].gradient()
+        assert np.isfinite(gradient).all(), sweep
+        assert np.abs(gradient - fd).max() < 1e-6, sweep  # measured 1.1e-8; |fd| 0.12
