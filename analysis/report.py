@@ -9,6 +9,7 @@ values as empty cells, booleans as ``true``/``false``, JSON with sorted keys; th
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -45,8 +46,21 @@ def format_frame(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_json(data: Mapping[str, Any], path: Path) -> None:
-    """Write ``data`` as JSON with sorted keys and indent 2, ending with a newline."""
-    path.write_text(json.dumps(data, sort_keys=True, indent=2) + "\n", encoding="utf-8")
+    """Write ``data`` as JSON with sorted keys and indent 2, ending with a newline; a number that
+    is not finite is written null (JSON has no NaN or Infinity: Python's bare tokens are
+    refused by strict parsers)."""
+    text = json.dumps(_finite_or_null(data), sort_keys=True, indent=2, allow_nan=False)
+    path.write_text(text + "\n", encoding="utf-8")
+
+
+def _finite_or_null(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {key: _finite_or_null(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(item) for item in value]
+    return value
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 4) -> str:

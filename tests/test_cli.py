@@ -811,3 +811,14 @@ def test_the_resume_hint_needs_a_finished_row(tmp_path):
     assert not _has_rows(runs)  # a line cut off by the interrupt
     runs.write_text(runs.read_text() + ",0.1,\n")
     assert _has_rows(runs)
+
+
+def test_json_records_are_strict_json_with_null_for_numbers_that_are_not_finite(tmp_path):
+    """Python's json writes bare NaN and Infinity, which strict parsers refuse (a NaN gradient
+    made summary.json unreadable to them); edmas writes null."""
+    from analysis.report import write_json
+
+    write_json({"a": float("nan"), "b": [1.0, float("inf"), {"c": -float("inf")}], "d": 2.5}, tmp_path / "x.json")
+    text = (tmp_path / "x.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text, parse_constant=lambda name: pytest.fail(name)) == {"a": None, "b": [1.0, None, {"c": None}], "d": 2.5}
