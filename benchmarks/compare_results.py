@@ -31,7 +31,7 @@ def largest_difference(old: pd.DataFrame, new: pd.DataFrame) -> tuple[float, str
             rel = np.where(same, 0.0, np.abs(u - v) / scale)
             if rel.size and np.nanmax(rel) > worst:
                 worst, where = float(np.nanmax(rel)), column
-        elif not (a.astype(str) == b.astype(str)).all():
+        elif not (a.isna() & b.isna() | (a.astype(str) == b.astype(str))).all():  # NaN != NaN
             text.append(column)
     return worst, where, text
 
