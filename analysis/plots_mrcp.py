@@ -7,10 +7,15 @@ from pathlib import Path
 from typing import Any
 
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.ticker import LogFormatter
 
-from analysis.plots import (BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure, _save,
-                            agent_label, agent_line, start_key)
+from analysis.plots import (AGENT_COLOR, BASE_COLOR, BASE_STYLE, START_STYLE, TARGET_COLOR, _figure,
+                            _save, agent_label, agent_line, start_key)
+
+
+FAILURE_STYLE = {"marker": "x", "ls": "none", "ms": 7, "mew": 1.6}
+"""Where an agent failed: a cross in its colour (in the legend, in the neutral agent colour)."""
 
 
 def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
@@ -28,8 +33,7 @@ def draw_mrcp(ax: Any, result: Any, title: str = "") -> None:
         ax.plot(path[:, 1], path[:, 2], lw=0.9, label=agent_label(j, len(result.paths)), **line)
         ax.plot(path[:1, 1], path[:1, 2], color=line["color"], **START_STYLE)
         if system.fails[j] <= system.now:  # its path ends where it failed
-            ax.plot(path[-1:, 1], path[-1:, 2], "x", color=line["color"], ms=7, mew=1.6,
-                    label="failure")
+            ax.plot(path[-1:, 1], path[-1:, 2], color=line["color"], label="failure", **FAILURE_STYLE)
     # equal aspect by the limits: a box shrunk to it lets the layout clip the y label
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x", fontsize=8)
@@ -61,11 +65,14 @@ def plot_mrcp_trajectories(results: Sequence[tuple[Any, str]], path: Path,
 
 def _shared_legend(fig: Figure) -> None:
     """One legend, right of the panels, of every label on them (the first artist of each: the
-    styles are the same in every panel) and the start markers' key."""
+    styles are the same in every panel; a failure's cross in the neutral colour, as each is in
+    its agent's) and the start markers' key."""
     keys: dict[str, Any] = {}
     for ax in fig.axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             keys.setdefault(label, handle)
+    if "failure" in keys:
+        keys["failure"] = Line2D([], [], color=AGENT_COLOR, label="failure", **FAILURE_STYLE)
     fig.legend(handles=[*keys.values(), start_key()], loc="outside right upper", fontsize=8,
                frameon=False)
 

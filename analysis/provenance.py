@@ -55,23 +55,36 @@ def policy_source_files(policy: Any) -> list[Path] | None:
         if module is not None and _module_file(module) == path and module not in anchors:
             anchors.append(module)
     for module in _reached(anchors):
-        files.add(_module_file(module))
+        path = _module_file(module)
+        if path is not None:  # a namespace package has none
+            files.add(path)
     return sorted(files)
 
 
 def _reached(anchors: list[ModuleType]) -> list[ModuleType]:
-    """The modules of the anchors' own code that their globals reach, transitively."""
+    """The modules of the anchors' own code that their globals reach, transitively (through
+    namespace packages too, which have no file of their own)."""
     owned = {(_import_root(m), _top(m)) for m in anchors if _import_root(m) is not None}
-    seen: dict[str, ModuleType] = {m.__name__: m for m in anchors}
+    seen: dict[str, ModuleType] = {_name(m): m for m in anchors}
     queue = list(anchors)
     while queue:
-        for value in list(vars(queue.pop()).values()):
-            module = value if isinstance(value, ModuleType) else _defining_module(value)
-            if module is None or module.__name__ in seen or not _is_owned(module, owned):
+        for value in list(_namespace(queue.pop()).values()):
+            module = value if _is_module(value) else _defining_module(value)
+            if module is None or _name(module) in seen or not _is_owned(module, owned):
                 continue
-            seen[module.__name__] = module
+            seen[_name(module)] = module
             queue.append(module)
-    return [m for name, m in seen.items() if m not in anchors]
+    return [m for m in seen.values() if m not in anchors]
+
+
+def _namespace(module: ModuleType) -> dict[str, Any]:
+    """The module's globals, read without attribute access: that would load a lazy module."""
+    return object.__getattribute__(module, "__dict__")
+
+
+def _name(module: ModuleType) -> str:
+    name = _namespace(module).get("__name__")
+    return name if isinstance(name, str) else ""
 
 
 def _defining_module(value: Any) -> ModuleType | None:
@@ -79,32 +92,44 @@ def _defining_module(value: Any) -> ModuleType | None:
         name = getattr(value, "__module__", None)
     except Exception:  # a proxy whose attribute access fails is no code of ours
         return None
-    return sys.modules.get(name) if isinstance(name, str) else None
+    module = sys.modules.get(name) if isinstance(name, str) else None
+    return module if _is_module(module) else None
+
+
+def _is_module(value: Any) -> bool:
+    """By its type: isinstance reads ``__class__``, which loads a lazy module."""
+    return issubclass(type(value), ModuleType)
 
 
 def _is_owned(module: ModuleType, owned: set[tuple[Path, str]]) -> bool:
     root = _import_root(module)
-    if root is None or _module_file(module) is None:
+    if root is None:
         return False
     return any(root == anchor_root and (_top(module) == top or anchor_root not in _installation_dirs())
                for anchor_root, top in owned)
 
 
 def _top(module: ModuleType) -> str:
-    return module.__name__.partition(".")[0]
+    return _name(module).partition(".")[0]
 
 
 def _import_root(module: ModuleType) -> Path | None:
-    """The folder the module was imported from: its file's folder less the package levels."""
+    """The folder the module was imported from: its file's folder (a namespace package's own
+    folder) less the package levels; None for a module of no folder (built-in, '<stdin>')."""
+    levels = _name(module).count(".")
     path = _module_file(module)
-    if path is None:
-        return None
-    levels = module.__name__.count(".") + (path.name == "__init__.py")
-    return path.parents[levels] if levels < len(path.parents) else None
+    if path is not None:
+        folder, levels = path.parent, levels + (path.name == "__init__.py")
+    else:
+        folders = [entry for entry in _namespace(module).get("__path__") or () if isinstance(entry, str)]
+        if not folders or not _name(module):
+            return None
+        folder, levels = Path(folders[0]).resolve(), levels + 1  # the package's own folder
+    return folder.parents[levels - 1] if 0 < levels <= len(folder.parents) else folder if levels == 0 else None
 
 
 def _module_file(module: ModuleType) -> Path | None:
-    name = getattr(module, "__file__", None)
+    name = _namespace(module).get("__file__")
     if not isinstance(name, str) or not name.endswith(".py"):
         return None
     path = Path(name).resolve()

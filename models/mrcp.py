@@ -313,10 +313,17 @@ class MrcpSystem:
         """Once every cell is sensed, open again those last sensed before a target could
         still appear (random arrivals before their end, a later ``appears``): one may have
         appeared there unsensed, so a limited-range agent does not go home while it may be
-        left (docs/mrcp.md)."""
+        left (docs/mrcp.md). Not while an agent of unlimited range has worked since: it knew
+        every target as it appeared."""
         if self.cells is None or not self.covered.all():
             return
-        self.covered = self.sensed_at >= min(self.now, self._last_appearance)
+        seen_until = min(self.now, self._last_appearance)
+        unlimited = ~np.isfinite(self.R)
+        # while an agent of unlimited range works, every target is known as it appears
+        watched = float(self.fails[unlimited].max()) if unlimited.any() else -math.inf
+        if watched >= seen_until:
+            return
+        self.covered = self.sensed_at >= seen_until
         p = self.positions(self.now)
         for j in range(len(self.V)):
             self._cover(j, p[j], p[j], self.now)

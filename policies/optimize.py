@@ -70,10 +70,10 @@ sequence's ellipses, each serving a narrow angular group, do better sent out to 
 that each passes one and excites events (Section 3.3); single curves over a wide group do
 better aimed at the centroid. A ``headings`` start follows the agent's own path (no aim)."""
 MAX_ELLIPSES = 6
+"""The search over E_j (:func:`search_ellipses`) stops at this many ellipses per agent."""
 MAX_STEP = 10.0
 """``step`` (nu_0) is at most this: a first move of ten times the space's size leaves the space
 from anywhere, and far larger ones overflow the curves' coefficients."""
-"""The search over E_j (:func:`search_ellipses`) stops at this many ellipses per agent."""
 TERMS = ("J", "J1", "J2", "J3", "J4", "Jf")
 HISTORY_COLUMNS = ("iteration", "seed", *TERMS, "grad_norm", "nu", "step", "backtracks", "penalty")
 """``penalty``: M_C sum C_j of (4.76), part of J (0 but for ``ellipses`` motions)."""

@@ -382,6 +382,43 @@ def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_pa
     assert not [f for f in files if any(f.is_relative_to(d) for d in installed)]
 
 
+def test_the_digest_reaches_through_a_namespace_package_and_odd_modules(tmp_path, monkeypatch):
+    """A package without __init__.py has no file, but its modules are the policy's code (the
+    walk used to stop there); a sys.modules entry that is no module, and a lazily loaded
+    module, neither crash the walk nor get loaded by it."""
+    import importlib.util
+    import sys
+    import types
+
+    from analysis.provenance import policy_source_files
+
+    write_package(tmp_path, {
+        "nspkg/policy.py": ("import nspkg.helpers\nimport not_a_module\n"
+                            "from policies.crh import Crh\n\n\nclass Mine(Crh):\n    pass\n"),
+        "nspkg/helpers.py": "def f():\n    return 1\n",
+        "lazy_src.py": "LOADED.append(1)\n",
+    })
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("nspkg", "nspkg.policy", "nspkg.helpers", "lazy_dep"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    spec = importlib.util.spec_from_file_location("lazy_dep", tmp_path / "lazy_src.py",
+                                                  loader=importlib.util.LazyLoader(
+                                                      importlib.machinery.SourceFileLoader("lazy_dep", str(tmp_path / "lazy_src.py"))))
+    lazy = importlib.util.module_from_spec(spec)
+    lazy.__dict__["LOADED"] = loaded = []
+    spec.loader.exec_module(lazy)
+    monkeypatch.setitem(sys.modules, "lazy_dep", lazy)
+    monkeypatch.setitem(sys.modules, "not_a_module", types.SimpleNamespace())  # no __name__
+    import nspkg.policy
+    nspkg.policy.lazy_dep = lazy  # a global, as `import lazy_dep` would bind (which loads it)
+
+    files = policy_source_files(nspkg.policy.Mine())
+    root = tmp_path.resolve()
+    assert {f.relative_to(root).as_posix() for f in files if f.is_relative_to(root)} == {
+        "nspkg/policy.py", "nspkg/helpers.py", "lazy_src.py"}  # the lazy one's file is read
+    assert loaded == []  # but the module is not loaded by the walk
+
+
 def test_in_an_installation_folder_only_the_policy_s_own_package_is_hashed(tmp_path, monkeypatch):
     """Code imported from site-packages is hashed within its own top-level package only: a
     sibling installed module it reaches (another distribution) is not the plug-in's code."""

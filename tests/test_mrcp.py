@@ -161,6 +161,20 @@ def test_a_late_target_in_a_searched_cell_is_collected_before_the_horizon(x, y, 
     assert run.summary["mission_time"] < 3000
 
 
+@pytest.mark.parametrize("fails, longer", [(None, False), (100.0, True)])
+def test_an_agent_of_unlimited_range_spares_the_second_sweep_while_it_works(fails, longer):
+    # it knows every target as it appears, so the limited-range agent need not search again
+    # (it did, 761 -> 1174 time units); once it has failed before the target appears, it must
+    data = {"kind": "mrcp", "space": [[0, 100], [0, 100]], "base": {"position": [50, 50]},
+            "targets": [{"position": [10, 10], "reward": 10, "deadline": 1000, "appears": 500}],
+            "agents": [{"start": [50, 50], "sensing": 20}, {"start": [50, 50]}]}
+    if fails is not None:
+        data["agents"][1]["fails"] = fails
+    run = run_mrcp(mission_from_dict(data), Crh())
+    assert run.summary["collected"] == 1 and run.summary["complete"]
+    assert (run.summary["mission_time"] > 1000) == longer
+
+
 @settings(max_examples=30, deadline=None)
 @given(x=st.floats(0, 100), y=st.floats(0, 100), appears=st.floats(0, 800), sensing=st.floats(10, 40),
        speed=st.floats(0.5, 2))

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
+import analysis.plots
 import analysis.plots_mrcp
 from analysis.plots_mrcp import plot_event_vs_time, plot_mrcp_trajectories
 from models.mission import load_mission
@@ -67,7 +68,9 @@ def test_a_failed_agent_s_path_ends_in_a_cross_named_in_the_legend(drawn, tmp_pa
     end = failed.paths[0][-1, 1:]
     assert cross.get_marker() == "x" and tuple(cross.get_xydata()[0]) == tuple(end)
     assert cross.get_color() == next(line for line in ax.get_lines() if line.get_label() == "agent 0").get_color()
-    assert "failure" in [t.get_text() for t in drawn[0].legends[0].get_texts()]
+    legend = drawn[0].legends[0]
+    (key,) = [h for h, t in zip(legend.legend_handles, legend.get_texts()) if t.get_text() == "failure"]
+    assert key.get_marker() == "x" and key.get_color() == analysis.plots.AGENT_COLOR  # neutral, as "start"
 
 
 def test_a_given_title_gets_the_reward_below_it(result):
