@@ -235,6 +235,7 @@ class MrcpSystem:
             self._cell_margin = h / math.sqrt(2.0)
         # a cell sensed before this may hold a target that appeared since (_renew_sweep)
         self._last_appearance = max(self._arrivals_until, max((t.appears for t in mission.targets), default=0.0))
+        self._reopened_until = 0.0  # the cells sensed before this were last opened again
         for i in range(self.n):
             if self.appears[i] == 0.0:
                 self._appear(i)
@@ -315,14 +316,16 @@ class MrcpSystem:
         appeared there unsensed, so a limited-range agent does not go home while it may be
         left (docs/mrcp.md). Not while an agent of unlimited range has worked since: it knew
         every target as it appeared."""
-        if self.cells is None or not self.covered.all():
-            return
         seen_until = min(self.now, self._last_appearance)
+        # every cell sensed since the last reopening was sensed at or after its threshold
+        if self.cells is None or seen_until <= self._reopened_until or not self.covered.all():
+            return
         unlimited = ~np.isfinite(self.R)
         # while an agent of unlimited range works, every target is known as it appears
         watched = float(self.fails[unlimited].max()) if unlimited.any() else -math.inf
         if watched >= seen_until:
             return
+        self._reopened_until = seen_until
         self.covered = self.sensed_at >= seen_until
         p = self.positions(self.now)
         for j in range(len(self.V)):
