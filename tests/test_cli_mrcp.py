@@ -341,22 +341,28 @@ def test_a_resume_refuses_rows_after_a_helper_the_policy_imports_changed(tmp_pat
     }, "helped_policy:Helped", "helper_terms")
 
 
-def write_package(root, files: dict[str, str]) -> None:
+def write_package(root, monkeypatch, files: dict[str, str]) -> None:
+    """Write ``files`` (path -> source) under ``root``, put it on sys.path and forget the
+    modules and packages they define, so that importing them reads these files."""
+    import sys
+
     for name, source in files.items():
         path = root / name
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(source)
+        parts = name.removesuffix(".py").removesuffix("/__init__").split("/")
+        for k in range(1, len(parts) + 1):
+            monkeypatch.delitem(sys.modules, ".".join(parts[:k]), raising=False)
+    monkeypatch.syspath_prepend(str(root))
 
 
 def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_path, monkeypatch):
     """From a folder of code (not an installation), every module of that folder the policy
     reaches is hashed, transitively, and no installed package (numpy, simpy); a module of the
     folder it does not reach is not. (The base class Crh's own files are hashed too.)"""
-    import sys
-
     from analysis.provenance import policy_source_files
 
-    write_package(tmp_path, {
+    write_package(tmp_path, monkeypatch, {
         "mypkg/__init__.py": "",
         "mypkg/policy.py": ("import numpy\nimport simpy\nfrom mypkg import terms\nfrom policies.crh import Crh\n\n\n"
                             "class Mine(Crh):\n    pass\n"),
@@ -364,9 +370,6 @@ def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_pa
         "flat_helper.py": "def cost():\n    return 1\n",
         "unused.py": "",
     })
-    monkeypatch.syspath_prepend(str(tmp_path))
-    for name in ("mypkg", "mypkg.policy", "mypkg.terms", "flat_helper", "unused"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
     import importlib
 
     import mypkg.policy
@@ -392,15 +395,12 @@ def test_the_digest_reaches_through_a_namespace_package_and_odd_modules(tmp_path
 
     from analysis.provenance import policy_source_files
 
-    write_package(tmp_path, {
+    write_package(tmp_path, monkeypatch, {
         "nspkg/policy.py": ("import nspkg.helpers\nimport not_a_module\n"
                             "from policies.crh import Crh\n\n\nclass Mine(Crh):\n    pass\n"),
         "nspkg/helpers.py": "def f():\n    return 1\n",
         "lazy_src.py": "LOADED.append(1)\n",
     })
-    monkeypatch.syspath_prepend(str(tmp_path))
-    for name in ("nspkg", "nspkg.policy", "nspkg.helpers", "lazy_dep"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
     spec = importlib.util.spec_from_file_location("lazy_dep", tmp_path / "lazy_src.py",
                                                   loader=importlib.util.LazyLoader(
                                                       importlib.machinery.SourceFileLoader("lazy_dep", str(tmp_path / "lazy_src.py"))))
@@ -422,20 +422,15 @@ def test_the_digest_reaches_through_a_namespace_package_and_odd_modules(tmp_path
 def test_in_an_installation_folder_only_the_policy_s_own_package_is_hashed(tmp_path, monkeypatch):
     """Code imported from site-packages is hashed within its own top-level package only: a
     sibling installed module it reaches (another distribution) is not the plug-in's code."""
-    import sys
-
     import analysis.provenance as provenance
 
-    write_package(tmp_path, {
+    write_package(tmp_path, monkeypatch, {
         "installed_pkg/__init__.py": "",
         "installed_pkg/policy.py": ("from installed_pkg.terms import weight\nfrom other_dist import helper\n"
                                     "from policies.crh import Crh\n\n\nclass Mine(Crh):\n    pass\n"),
         "installed_pkg/terms.py": "def weight():\n    return 1\n",
         "other_dist.py": "def helper():\n    return 2\n",
     })
-    monkeypatch.syspath_prepend(str(tmp_path))
-    for name in ("installed_pkg", "installed_pkg.policy", "installed_pkg.terms", "other_dist"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
     monkeypatch.setattr(provenance, "_installation_dirs", lambda: frozenset({tmp_path.resolve()}))
     import installed_pkg.policy
 
