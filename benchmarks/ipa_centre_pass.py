@@ -1,11 +1,13 @@
-"""IPA against central finite differences when a path passes exactly over the base's centre:
-Case I from its elliptical start curves (which pass through the base), for base ranges from
-0.5 down to 1e-4, and with both ellipses moved off the centre by a little. Prints the largest
-gap between the gradient of J2 (the forward sweep's, dJ2 of (4.39); both sweeps agree) and
-central differences of J2 (h = 1e-6), and the gradient's norm. Over the centre the delivery
-rate beta p_B(d) has a kink; where an agent is still delivering there and the kink falls inside
-a panel of the objective's rule (a visit shorter than a panel, or a delivery that ends past the
-centre), the outer integral of dJ2 on those panels is not exact (docs/ipa.md).
+"""IPA against finite differences when a path passes exactly over the base's centre: Case I
+from its elliptical start curves (which pass through the base), for base ranges from 0.5 down
+to 1e-4, and with both ellipses moved off the centre by a little. Prints the largest gap
+between the gradient of J2 (the forward sweep's, dJ2 of (4.39); both sweeps agree) and
+five-point central differences of J2 (h = 1e-6, error O(h^4)), and the gradient's norm.
+
+Over the centre the delivery rate beta p_B(d) has its apex (a kink for an exact pass), so the
+objective's rule is cut there (``models.harvesting.PASS_CUT``), and an exact pass is among the
+curve's closest approaches that grade the distance integral (docs/ipa.md). At ranges of 1e-3
+and below what is left is the differences' own error (J2 turns on the scale of the range).
 
     python benchmarks/ipa_centre_pass.py            (about a minute)
 """
@@ -39,8 +41,11 @@ def gap(base_range: float, offset: float) -> tuple[float, float]:
     mission = with_theta(mission, theta)
     _, estimator = simulate_with_gradient(mission, sweep="forward")
     ipa = estimator.integrals[1] / estimator.system.T
-    fd = np.array([(simulate(with_theta(mission, theta + H * e), plot_samples=0).summary["J2"]
-                    - simulate(with_theta(mission, theta - H * e), plot_samples=0).summary["J2"]) / (2 * H)
+
+    def J2(step: np.ndarray) -> float:
+        return simulate(with_theta(mission, theta + step), plot_samples=0).summary["J2"]
+
+    fd = np.array([(8.0 * (J2(H * e) - J2(-H * e)) - (J2(2 * H * e) - J2(-2 * H * e))) / (12 * H)
                    for e in np.eye(theta.size)])
     return float(np.abs(ipa - fd).max()), float(np.linalg.norm(fd))
 

@@ -68,13 +68,19 @@ def disk_entries(p: np.ndarray, u: np.ndarray, w: np.ndarray, r: np.ndarray) -> 
     out[c <= 0.0] = 0.0
     return out
 
+
+ROOT_MERGE = 1e-12
+"""Roots of :func:`trig_roots` closer than this fraction of the period are one root."""
+
+
 def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7) -> np.ndarray:
     """Real roots in [0, period) of g(u) = sum_k coef[k] e^{i k (2 pi u / period)}, k = -K..K.
 
     ``coef`` holds the complex coefficients for k = -K..K (length 2K+1, Hermitian so g is real).
     Roots of z^K g(z) on the unit circle are the real roots; each is polished by Newton steps
     on g itself. Double (tangent) roots come out as a close pair and are dropped by the
-    caller's sign test, which is what a zero-length contact should give. A root counts when
+    caller's sign test, which is what a zero-length contact should give; roots closer than
+    :data:`ROOT_MERGE` of the period are returned once. A root counts when
     its modulus is within ``tol`` (times K) of 1; ``tol = inf`` keeps every root's angle, for
     a caller to whom an extra angle costs nothing but a missed one does (a cluster of
     near-tangent roots lies off the circle by more than rounding).
@@ -95,8 +101,12 @@ def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7)
         dg = (e @ (1j * k * coef)).real
         step = np.where(dg != 0.0, g / np.where(dg != 0.0, dg, 1.0), 0.0)
         theta = np.mod(theta - step, 2.0 * np.pi)
-    theta = np.where(theta >= 2.0 * np.pi, 0.0, theta)  # mod of a tiny negative angle rounds up to 2 pi
-    return np.sort(theta) * period / (2.0 * np.pi)
+    theta = np.sort(np.where(theta >= 2.0 * np.pi, 0.0, theta))  # mod of a tiny negative angle rounds up to 2 pi
+    # several of np.roots' values polished onto one root (tol = inf keeps off-circle ones) count once:
+    # a copy would leave a zero-length gap between roots that the callers' sign tests read as no change
+    gaps = np.diff(theta, append=theta[:1] + 2.0 * np.pi)
+    theta = theta[gaps > ROOT_MERGE * 2.0 * np.pi]  # the last of each cluster
+    return theta * period / (2.0 * np.pi)
 
 
 def trig_coefficients(samples: np.ndarray) -> np.ndarray:

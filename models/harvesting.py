@@ -50,6 +50,9 @@ KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
 
 QUAD_PANEL = 0.25  # longest Gauss-Legendre panel for the objective, in time units
 MAX_SEGMENT = 4096 * QUAD_PANEL  # longest stretch integrated at once: bounds its nodes' memory
+PASS_CUT = 0.1
+"""In panels of flight: a pass this close over the centre of a disk an agent draws from (a
+collection or a delivery) cuts the objective's rule at its closest approach (:meth:`HarvestingSystem.cuts`)."""
 
 
 @dataclass(frozen=True)
@@ -314,15 +317,20 @@ class HarvestingSystem:
 
     def advance(self, t: float) -> None:
         """Bring the state to time t (within the current mode), integrating the objective in
-        stretches of at most :data:`MAX_SEGMENT`, each handed to the segment listeners."""
+        stretches of at most :data:`MAX_SEGMENT`, each cut where :meth:`cuts` says and handed
+        to the segment listeners."""
         while t > self.time:
             self._integrate(min(t, self.time + MAX_SEGMENT))
 
-    def _integrate(self, t: float) -> None:
+    def _integrate(self, t: float, cut: bool = True) -> None:
         nodes, weights = quadrature.nodes(self.time, t, QUAD_PANEL)
+        S = self.positions(nodes)
+        if cut and (cuts := self.cuts(nodes, S, t)).size:
+            for end in (*cuts, t):
+                self._integrate(float(end), cut=False)
+            return
         ts = np.append(nodes, t)
         X, Z, Y = self.values(ts)
-        S = self.positions(nodes)
         disks = self.objective.disk_distances(S) if self.delivers else None
         f = self.objective.integrand(X[:, :-1], Z[:, :, :-1], Y[:, :-1], S, disks)
         integrals = f @ weights
@@ -337,6 +345,36 @@ class HarvestingSystem:
         self.X, self.Z, self.Y = X[:, -1], Z[:, :, -1], Y[:, -1]
         self.z_positive |= self.Z > 0.0
         self.time = t
+
+    def cuts(self, nodes: np.ndarray, S: np.ndarray, t: float) -> np.ndarray:
+        """Times in (now, t) where a flow of the current mode, mu p or beta p_B with
+        p = 1 - d / r (4.3), is not smooth on the objective's panels ``nodes`` (positions
+        ``S``): kinks of the drawing agent's path (``Motion.breakpoints``) and its passes within
+        :data:`PASS_CUT` panels' flight of the disk's centre, where d has its apex (a kink if the
+        pass is exact). There X, Z, Y (the closed forms of :meth:`values`) and their
+        derivatives in Theta ((4.39)'s X', Z', Y') bend, which one polynomial per panel of J's
+        rule does not follow; on each side of a cut the rule is graded towards it."""
+        drawing = [(int(self.connected[i]), self.w[i]) for i in np.flatnonzero((self.connected >= 0) & ~self.empty)]
+        if self.delivers:
+            drawing += [(int(j), self.wB) for j in np.flatnonzero(self.at_base) if self.z_positive[:, j].any()]
+        if not drawing or nodes.size == 0:
+            return np.empty(0)
+        found = []
+        for j, w in drawing:
+            motion = self.motions[j]
+            found.append(motion.breakpoints(self.time, t))
+            d = np.hypot(S[j][:, 0] - w[0], S[j][:, 1] - w[1])
+            near = d <= (PASS_CUT + 1.0 / quadrature.ORDER) * motion.speed * QUAD_PANEL  # node gaps: < panel / ORDER
+            for k in np.flatnonzero(near & (d <= np.append(np.inf, d[:-1])) & (d < np.append(d[1:], np.inf))):
+                lo = self.time if k == 0 else nodes[k - 1]
+                hi = t if k == nodes.size - 1 else nodes[k + 1]
+                t_close = motion.closest_time(w, lo, hi)
+                if np.linalg.norm(self._at(j, t_close) - w) <= PASS_CUT * motion.speed * QUAD_PANEL:
+                    found.append([t_close])
+        cuts = np.unique(np.concatenate(found))
+        margin = quadrature.RESOLUTION * max(1.0, abs(t))
+        cuts = cuts[(cuts > self.time + margin) & (cuts < t - margin)]
+        return cuts[np.diff(cuts, prepend=-np.inf) > margin]
 
     def arrived(self, t: float) -> float:
         """Total data arrived over [0, t] (for the conservation law)."""

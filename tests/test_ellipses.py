@@ -206,6 +206,24 @@ def test_distance_integral_resolves_a_pass_by_or_through_the_point(off, angle, t
     assert got == pytest.approx(_circle_distance_integral(R, off, tau0, tau1), rel=1e-11, abs=1e-13)
 
 
+@pytest.mark.parametrize("laps", [0, 1, 3])
+def test_distance_integral_resolves_an_exact_pass_through_a_vertex(laps):
+    # w = s(0) bitwise, at the vertex of the ellipse where each lap starts (as for the start
+    # curves through the base): trig_roots returned that root three times, the sign test
+    # then saw no minimum, the pass was not graded and the integral was 4e-5 off
+    from scipy.integrate import quad
+    m = CurveMotion(Ellipse((5.0, 5.0), (2.0, 1.0), 0.3), 1.0)
+    t_c = laps * m.lap_time
+    w = m.position(np.array([t_c]))[0]
+    times, delta = m.close_passes(w, t_c - 1.0, t_c + 1.0)
+    assert times.size == 1 and times[0] == pytest.approx(t_c, abs=1e-12) and delta[0] == 0.0
+
+    def d(t: float) -> float:
+        return float(np.linalg.norm(m.position(np.array([t]))[0] - w))
+    ref = sum(quad(d, lo, hi, epsabs=1e-15, epsrel=1e-13)[0] for lo, hi in ((t_c - 0.7, t_c), (t_c, t_c + 1.3)))
+    assert m.distance_integral(w, t_c - 0.7, np.array([t_c + 1.3]))[0] == pytest.approx(ref, rel=1e-12)
+
+
 @pytest.mark.parametrize("e", [0.0, 1e-8, 1e-4])
 def test_distance_integral_resolves_a_pass_at_a_centre_of_curvature(e):
     # w at (about) the centre of curvature of a thin ellipse's vertex: the minimum of |s - w|

@@ -301,6 +301,31 @@ def test_idling_integrals_resolve_a_sharp_turn_inside_a_mode():
     np.testing.assert_allclose(estimator.integrals[2], dJ3, rtol=0, atol=1e-10 * np.abs(dJ3).max())
 
 
+@pytest.mark.parametrize("offset", [0.0, 1e-4])
+def test_gradient_through_a_pass_over_the_base_centre_while_delivering(offset):
+    """Case I's start ellipses with a base range of 0.01 pass exactly over the base's centre
+    (offset 0) or 1e-4 beside it while still delivering, where p_B has its apex. Before, the
+    exact pass was missed by the distance integral's grading (1.3e-8 off, a zeta0 event
+    1.3e-6 late: 1.2e-4 off central differences by t = 17.6) and the pass beside it fell inside
+    a panel of J's rule (1.5e-5 off); now within 1e-8, the differences' own error (measured
+    1.7e-10 and 1.5e-9; |fd| 0.18)."""
+    from models.mission import load_mission
+    from policies.optimize import starting_mission
+
+    data = load_mission(Path(__file__).resolve().parents[1] / "examples" / "case-i.toml")
+    start = starting_mission(replace(data, base=replace(data.base, range=0.01), horizon=17.6), "ellipse")
+    theta = theta_of(start)
+    theta[[0, 5]] += offset  # both ellipses' centres, x
+    mission = with_theta(start, theta)
+    h = 1e-6
+    fd = np.array([(simulate(with_theta(mission, theta + h * e), plot_samples=0).summary["J"]
+                    - simulate(with_theta(mission, theta - h * e), plot_samples=0).summary["J"]) / (2 * h)
+                   for e in np.eye(theta.size)])
+    for sweep in ("adjoint", "forward"):
+        gradient = simulate_with_gradient(mission, sweep=sweep)[1].gradient()
+        assert np.abs(gradient - fd).max() < 1e-8, sweep
+
+
 def test_a_pass_over_the_base_centre_at_a_node_has_a_finite_gradient():
     """With a base range of 1e-4 the ellipse start passes the base's centre in a mode shorter
     than a panel, whose middle Gauss node falls on the pass: grad d there was 0 / 0 and the

@@ -163,6 +163,16 @@ class TestTrigRoots:
         assert got.size == roots.size
         _assert_same_angles(got, roots * period / (2 * math.pi), period, 1e-9 * period)
 
+    def test_a_root_that_off_circle_values_polish_onto_counts_once(self):
+        # sin u (2 + cos u): the off-circle pair z = -2 +- sqrt 3 has angle pi and, kept with
+        # tol = inf, was polished onto the root pi, which came out three times; the copies'
+        # zero-length gaps defeated the sign tests (an exact pass went unseen, see test_ellipses)
+        coef = np.array([0.25j, 1j, 0.0, -1j, -0.25j])
+        u = np.linspace(0.0, 2 * np.pi, 9)
+        assert np.allclose((np.exp(1j * np.outer(u, np.arange(-2, 3))) @ coef).real, np.sin(u) * (2 + np.cos(u)))
+        np.testing.assert_allclose(trig_roots(coef, tol=np.inf), [0.0, math.pi], atol=1e-12)
+        np.testing.assert_allclose(trig_roots(coef), [0.0, math.pi], atol=1e-12)
+
     def test_roots_lie_in_half_open_period(self):
         # regression: np.mod of a tiny negative angle used to round up to 2 pi (fixed in f32381c)
         roots = np.array([0.0, 1.0, 2.0, 2.625])
