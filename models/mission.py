@@ -92,7 +92,7 @@ _RATIO_TOLERANCE = 1e-9
 """Relative tolerance of f_x / f_y = p / q."""
 _MIN_RANGE = 1e-9
 """Ranges are at least this fraction of the space's larger side: a smaller one is numerically
-zero against the positions (as an MRCP capture radius is raised to, :data:`models.mrcp.MIN_RADIUS`)."""
+zero against the positions (as an MRCP point target's capture radius is, :data:`models.mrcp.MIN_RADIUS`)."""
 _MAX_RATE = 1e9
 """Collect and delivery rates are at most this: X_i = X_i(0) + int sigma - mu int p (4.5) carries
 mu times the rounding of int p, so a larger mu leaves the queues and event times no precision."""

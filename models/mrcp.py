@@ -53,8 +53,10 @@ ALARM_KINDS = ("multiple-immediate-target", "horizon")
 _KIND_RANK = {kind: k for k, kind in enumerate(KINDS)}
 
 MIN_RADIUS = 1e-9
-"""A capture radius is at least this fraction of the space's larger side, so that a leg aimed at
-a point target reaches it despite rounding (a zero radius is a zero-length contact)."""
+"""A target of a smaller capture radius (a point target, s_i = 0) is collected when an agent comes
+within this fraction of the space's larger side, so that a leg aimed at it reaches it despite
+rounding (a zero radius is a zero-length contact); the agent is then placed on the point, as
+s_i = 0 means, and policies see the mission's radius."""
 MIN_ALARM = 1e-9
 """An alarm fires no sooner than the time to fly this fraction of the space (a temporal
 regularization of the action horizon (2.24)). A target within rounding of its capture circle
@@ -130,7 +132,7 @@ class MrcpView:
 
     def targets(self) -> dict[str, np.ndarray]:
         """The targets by global index: ``position`` (n, 2), ``reward`` lambda, ``deadline`` D,
-        ``alpha``, ``radius`` (effective, see :data:`MIN_RADIUS`), ``appears``; NaN in the rows
+        ``alpha``, ``radius`` (the mission's s_i, see :data:`MIN_RADIUS`), ``appears``; NaN in the rows
         of the targets the controller does not know (yet to appear, or not sensed by any
         agent): a policy cannot read what its agents could not have seen."""
         s, n = self._s, self._s.n
@@ -188,6 +190,7 @@ class MrcpSystem:
         self.mission = mission
         (x0, x1), (y0, y1) = mission.space
         self.scale = max(x1 - x0, y1 - y0)
+        self.min_radius = MIN_RADIUS * self.scale  # the capture radius of a point target
         self.base = np.array(mission.base, float)
         self.T = math.inf if mission.horizon is None else mission.horizon
         N = mission.N
@@ -256,7 +259,7 @@ class MrcpSystem:
         i = self.n
         self.Y[i] = position
         self.lam[i], self.D[i], self.alpha[i] = reward, deadline, alpha
-        self.radius[i] = max(radius, MIN_RADIUS * self.scale)
+        self.radius[i] = radius
         self.appears[i] = appears
         self.collected_at[i] = math.nan
         self.n += 1
@@ -402,7 +405,7 @@ class MrcpSystem:
         open_ = np.flatnonzero(self.appeared[:n] & (self.collector[:n] < 0))
         candidates = []
         if open_.size:
-            entry = disk_entries(p, u, self.Y[open_], self.radius[open_])
+            entry = disk_entries(p, u, self.Y[open_], np.maximum(self.radius[open_], self.min_radius))
             k = int(np.argmin(entry))
             candidates.append((entry[k], "collected", int(open_[k])))
             unknown = open_[~self.known[open_]]
@@ -463,6 +466,8 @@ class MrcpSystem:
         kind, i, j = event.kind, event.target, event.agent
         if kind == "collected":
             self.collector[i], self.collected_at[i] = j, event.time
+            if self.radius[i] < self.min_radius:  # a point target: collected at its point
+                self.p0[j] = self.Y[i]
             self.known[i] = True
             self.total_reward += self.value(i, event.time)
             self.tours[j].append(i)

@@ -137,7 +137,7 @@ def test_one_agent_flies_straight_to_one_target_and_collects_it_at_d_over_v():
                               agents=(RewardAgentSpec(start, speed=2.0),))
     policy = CrhOriginal()
     run = run_mrcp(mission, policy)
-    d = math.dist(start, y) - run.system.radius[0]  # the capture radius (1e-9 of the side)
+    d = math.dist(start, y) - run.system.min_radius  # a point target's capture radius (1e-9 of the side)
     assert run.system.collected_at[0] == pytest.approx(d / 2.0, rel=1e-12)
     assert run.summary["total_reward"] == pytest.approx(10.0 * (1 - d / 2.0 / 200.0), rel=1e-9)
     heading = math.atan2(y[1] - start[1], y[0] - start[0])

@@ -139,7 +139,7 @@ def test_a_target_appearing_where_the_agent_has_searched_is_still_found(policy, 
     # ever, until that was fixed); the cells sensed before 5 are searched again
     data = {"kind": "mrcp", "space": [[0, 1], [0, 1]], "base": {"position": [0.5, 0.5]},
             "targets": [{"position": [0.59, 0.05], "reward": 1.0, "deadline": 3.0},
-                        {"position": [0.05, 0.05], "reward": 10.0, "deadline": 3.0, "appears": 5.0}],
+                        {"position": [0.95, 0.95], "reward": 10.0, "deadline": 3.0, "appears": 5.0}],
             "agents": [{"start": [0.5, 0.5], "speed": 1.6, "sensing": 0.41}]}
     params = {"replan": "time", "period": 0.05} if replan == "time" else {}
     run = run_mrcp(mission_from_dict(data), make_policy(policy, **params))
@@ -147,6 +147,27 @@ def test_a_target_appearing_where_the_agent_has_searched_is_still_found(policy, 
     sensed = run.events[(run.events["kind"] == "sensed") & (run.events["target"] == 1)]
     assert len(sensed) == 1 and sensed["time"].iloc[0] > 5.0
     assert run.summary["events_total"] < 500
+
+
+@pytest.mark.parametrize("lookahead", [1, 2, 3])
+def test_a_point_target_is_collected_at_its_point_whichever_way_the_agent_came(lookahead):
+    # targets 1 and 2 are exactly 3 from target 0 and either order is worth the same: the
+    # tie is the controller's rule to break. The capture radius used to be raised to 1e-9 of
+    # the space, leaving the agent that far short of target 0 on the side it came from, so
+    # coming from below it went to 2 first and from the left to 1
+    def run(start):
+        data = {"kind": "mrcp", "space": [[0, 10], [0, 10]], "base": {"position": start},
+                "targets": [{"position": [5.0, 5.0], "reward": 1.0, "deadline": 100.0},
+                            {"position": [5.0, 8.0], "reward": 1.0, "deadline": 100.0},
+                            {"position": [8.0, 5.0], "reward": 1.0, "deadline": 100.0}],
+                "agents": [{"start": start}]}
+        return run_mrcp(mission_from_dict(data), make_policy("crh", lookahead=lookahead))
+
+    below, left = run([5.0, 0.0]), run([0.0, 5.0])
+    assert below.summary["tours"] == left.summary["tours"]
+    assert below.summary["tours"][0][0] == 0
+    for r in (below, left):
+        assert any((x, y) == (5.0, 5.0) for _, x, y in r.paths[0])  # the leg after it starts on it
 
 
 @pytest.mark.parametrize("x, y, appears", [(10, 30, 100), (50, 90, 300), (90, 10, 500), (10, 90, 500)])
