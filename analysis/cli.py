@@ -564,7 +564,8 @@ def _run(args: argparse.Namespace) -> int:
         # the factory itself, not its name: a worker process knows only the built-in and
         # installed policies, not those registered in this one
         fn = functools.partial(mrcp_replication_metrics, mission=mission,
-                               factory=policy_factory(name), params=params)
+                               factory=policy_factory(name), params=params,
+                               policy_digest=config["policy_source_sha256"])
     else:
         _no_crh_options(args)
         engine, dt = _engine(args, mission)
@@ -594,6 +595,8 @@ def _run(args: argparse.Namespace) -> int:
             if not _about_output(exc, args.out):
                 raise
             raise _out_error(args.out, exc) from None
+        except RunnerError as exc:  # a worker running other code
+            raise UsageError(str(exc)) from None
     failed = int((rows["error"] != "").sum())
     ok = rows.loc[rows["error"] == "", metrics[0]]
     sem = f"{ok.std(ddof=1) / math.sqrt(len(ok)):.3g}" if len(ok) > 1 else "n/a with one"
@@ -635,13 +638,22 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
 
 
 def mrcp_replication_metrics(seed: int, *, mission: Any, factory: Callable[..., Any],
-                             params: dict[str, Any]) -> dict[str, float | int]:
+                             params: dict[str, Any], policy_digest: str | None = None
+                             ) -> dict[str, float | int]:
     """One replication of ``edmas run`` on an MRCP mission: a fresh controller (policies keep
     state) from ``factory`` with ``params``, run with ``seed``; returns the
-    :data:`MRCP_METRICS`."""
+    :data:`MRCP_METRICS`. Raises :class:`analysis.runner.WorkerCodeError` if the policy's code
+    loaded here is not the one of ``policy_digest`` (the submitter's ``runs.json``)."""
+    from analysis.provenance import loaded_policy_digest
+    from analysis.runner import WorkerCodeError
     from models.mrcp import run_mrcp
 
-    summary = run_mrcp(mission, factory(**params), seed=seed).summary
+    policy = factory(**params)
+    loaded = loaded_policy_digest(policy)  # at the first replication: the code imported with it
+    if policy_digest is not None and loaded != policy_digest:
+        raise WorkerCodeError(f"a worker runs other code of policy {type(policy).__name__} than this "
+                              "process (its sources differ: restart the workers after changing it)")
+    summary = run_mrcp(mission, policy, seed=seed).summary
     return {m: summary[m] for m in MRCP_METRICS}
 
 
@@ -773,7 +785,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     _check_out(args.out)
     from analysis.report import write_report
-    from analysis.runner import using
+    from analysis.runner import RunnerError, using
 
     entries = []
     with _executor(args.scheduler) as executor, _staged(args.out) as tmp, using(executor):
@@ -784,6 +796,8 @@ def _reproduce(args: argparse.Namespace) -> int:
                 output = experiments.run_experiment(experiment, tmp, args.quick)
             except experiments.ExperimentError as exc:
                 raise UsageError(str(exc)) from None
+            except RunnerError as exc:  # a cluster's worker running other code
+                raise UsageError(f"{name}: {exc}") from None
             print(f"edmas: {name}: done in {output.wall_time_s:.1f} s", file=sys.stderr)
             entries.append((experiment, output))
         command = " ".join(["edmas reproduce", *args.names, *(["--quick"] if args.quick else [])])

@@ -2,7 +2,9 @@
 
 `edmas run` records the digest in ``runs.json`` (``policy_source_sha256``) and a resume into
 the same folder refuses rows recorded under another one, so that no batch mixes rows of two
-versions of a controller. The files hashed are those of the policy's class and its base
+versions of a controller. A worker checks the code it has loaded against the submitting
+process's (:func:`edmas_source_digest`, :func:`loaded_policy_digest`): a long-lived Dask worker
+started before an edit keeps the modules it imported then. The files hashed are those of the policy's class and its base
 classes, and of the modules they reach through their globals (a helper imported by name, a
 module imported whole, transitively) that belong to the same code: the same package, or,
 for code imported from a folder that is not an installation directory (a checkout, a folder of
@@ -13,6 +15,7 @@ hashed: their versions, not their files, are what a user changes.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import inspect
 import site
 import sys
@@ -36,6 +39,37 @@ def policy_source_digest(policy: Any) -> str | None:
     for path in files:
         digest.update(hashlib.sha256(path.read_bytes()).digest())
     return digest.hexdigest()
+
+
+EDMAS_PACKAGES = ("des", "models", "policies", "analysis")
+
+
+@cache
+def edmas_source_digest() -> str:
+    """sha256 of edmas's own sources (every ``.py`` file of :data:`EDMAS_PACKAGES`, by its path
+    within them) as this process first reads them, at its first replication for a worker, just
+    after it imported the modules: a later edit of the files does not change the code it runs,
+    and does not change this digest either."""
+    digest = hashlib.sha256()
+    for package in EDMAS_PACKAGES:
+        root = Path(importlib.import_module(package).__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(f"{package}/{path.relative_to(root).as_posix()}\0".encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+_loaded_policies: dict[type, str | None] = {}
+
+
+def loaded_policy_digest(policy: Any) -> str | None:
+    """:func:`policy_source_digest` of the policy's class as this process first computed it (at
+    its first replication with that class, just after importing it), for the same reason as
+    :func:`edmas_source_digest`."""
+    cls = type(policy)
+    if cls not in _loaded_policies:
+        _loaded_policies[cls] = policy_source_digest(policy)
+    return _loaded_policies[cls]
 
 
 def policy_source_files(policy: Any) -> list[Path] | None:

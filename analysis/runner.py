@@ -25,6 +25,7 @@ import csv
 import io
 import ipaddress
 import json
+import logging
 import math
 import multiprocessing
 import multiprocessing.connection
@@ -54,6 +55,18 @@ Row = dict[str, Any]
 class RunnerError(ValueError):
     """Unusable input to the runner, e.g. an existing runs file that does not match this batch.
     Its str is one line, starting with the offending file."""
+
+
+class BatchStopped(RuntimeError):
+    """Not a failed replication but a reason to stop the batch: :func:`run_replications` turns
+    it into a :class:`RunnerError`, keeping the rows so far."""
+
+
+class WorkerCodeError(BatchStopped):
+    """A worker runs other code than the process that submitted the replication (a Dask worker
+    started before an edit or an upgrade, or with another installation): raised in the worker,
+    it stops the batch instead of being recorded as a failed replication, since its rows would
+    mix two versions of the code."""
 
 
 _default_executor: cf.Executor | None = None
@@ -127,18 +140,23 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
     except ImportError:
         raise RunnerError(f"{address}: needs Dask's distributed; pip install 'edmas[dask]'") from None
     timeout = SCHEDULER_TIMEOUT if timeout is None else timeout
+    _resolve(address, host, port)
     _probe_scheduler(address, host, port, timeout)
     try:
         client = Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
         raise RunnerError(f"{address}: cannot reach a Dask scheduler there ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else 'no answer'})") from None
+    log = logging.getLogger("distributed.client")
+    level = log.level
     try:
         if not client.nthreads():
             print(f"edmas: waiting for Dask workers at {address} (none connected yet)",
                   file=sys.stderr, flush=True)
+        log.setLevel(logging.CRITICAL)  # a lost scheduler's tracebacks: the batch stops in one line
         yield client.get_executor()
     finally:
+        log.setLevel(level)
         client.close()
 
 
@@ -190,6 +208,16 @@ def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None
                           "its dashboard)")
 
 
+def _resolve(address: str, host: str, port: int) -> None:
+    """Refuse a host name that does not resolve: the probe would only time out."""
+    import socket
+
+    try:
+        socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise RunnerError(f"{address}: unknown host {host!r} ({exc.strerror})") from None
+
+
 def _accepts(host: str, port: int) -> bool:
     """Whether a TCP connection to (host, port) opens within a second."""
     import socket
@@ -224,11 +252,14 @@ def run_replications(
     processes otherwise (spawned, so workers start clean on every platform). ``progress``: a
     tqdm bar on stderr; None shows it only when stderr is a terminal. Successful rows already
     in ``out_csv`` with the same seed are kept, not redone; the file is rewritten at the end
-    with exactly one row per replication. The parent of ``out_csv`` must exist. Raises
-    :class:`RunnerError` if ``out_csv`` exists but was made with other columns or another
-    ``config``.
+    with exactly one row per replication. Raises :class:`RunnerError` if the folder of
+    ``out_csv`` does not exist, if ``out_csv`` exists but was made with other columns or another
+    ``config``, if a worker runs other code than this process (:class:`WorkerCodeError`) or if
+    the executor cancels a replication (a Dask scheduler lost); the rows so far are kept.
     """
     out_csv = Path(out_csv)
+    if not out_csv.parent.is_dir():
+        raise RunnerError(f"{out_csv}: its folder {out_csv.parent} does not exist")
     executor = executor if executor is not None else _default_executor
     header = columns(metrics)
     done = load_finished(out_csv, seeds, metrics, config)
@@ -248,13 +279,17 @@ def run_replications(
             fh.flush()
             bar.update(1)
 
-        if executor is None and min(jobs, len(todo)) <= 1:
-            for k in todo:
-                record(_row(k, seeds[k], metrics, *_timed_call(fn, seeds[k])))
-        elif executor is not None:
-            _run_parallel(executor, fn, seeds, todo, metrics, record)
-        else:
-            _run_in_processes(min(jobs, len(todo)), fn, seeds, todo, metrics, record)
+        try:
+            if executor is None and min(jobs, len(todo)) <= 1:
+                for k in todo:
+                    record(_row(k, seeds[k], metrics, *_timed_call(fn, seeds[k])))
+            elif executor is not None:
+                _run_parallel(executor, fn, seeds, todo, metrics, record)
+            else:
+                _run_in_processes(min(jobs, len(todo)), fn, seeds, todo, metrics, record)
+        except BatchStopped as exc:
+            raise RunnerError(f"{out_csv}: {exc}; {len(rows)} finished row{'' if len(rows) == 1 else 's'} "
+                              "kept") from None
     final = [rows[k] for k in range(len(seeds))]
     _write_rows(out_csv, header, final)
     frame = pd.DataFrame(final, columns=header)
@@ -274,7 +309,8 @@ def load_finished(
     A row is kept if its index is in range, its seed equals ``seeds[index]``, its ``error`` is
     empty and its metrics are finite numbers. A trailing line without a newline (a write cut
     short) is ignored. Raises
-    :class:`RunnerError` on a header or ``config`` mismatch.
+    :class:`RunnerError` on a header or ``config`` mismatch (no ``config`` for rows made with
+    one is a mismatch).
     """
     out_csv = Path(out_csv)
     if not out_csv.exists():
@@ -286,6 +322,9 @@ def load_finished(
         raise RunnerError(f"{out_csv}: cannot read: {exc}") from None
     if config is not None:
         _check_config(out_csv, config)
+    elif _config_path(out_csv).exists():
+        raise RunnerError(f"{out_csv}: was made with a configuration ({_config_path(out_csv).name}); "
+                          "pass the same config, or use another output folder")
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
     reader = csv.reader(text.splitlines())
@@ -306,11 +345,22 @@ def load_finished(
     return done
 
 
-def _timed_call(fn: ReplicationFn, seed: int) -> tuple[Mapping[str, float] | None, float, str]:
-    """Call ``fn(seed)``; return (values, wall time in s, error). Runs inside workers."""
+def _timed_call(fn: ReplicationFn, seed: int, code: str | None = None
+                ) -> tuple[Mapping[str, float] | None, float, str]:
+    """Call ``fn(seed)``; return (values, wall time in s, error). Runs inside workers, which
+    first check that their edmas sources are the submitter's (``code``, its
+    :func:`analysis.provenance.edmas_source_digest`)."""
+    if code is not None:
+        from analysis.provenance import edmas_source_digest
+
+        if edmas_source_digest() != code:
+            raise WorkerCodeError("a worker runs other edmas code than this process (its sources "
+                                  "differ: restart the workers after changing or upgrading edmas)")
     start = time.perf_counter()
     try:
         values, error = fn(seed), ""
+    except WorkerCodeError:
+        raise
     except (Exception, SystemExit) as exc:  # noqa: BLE001 -- one failed replication goes on
         values, error = None, describe_failure(exc)
     return values, time.perf_counter() - start, error
@@ -392,7 +442,10 @@ def _run_parallel(
 def _submit(executor: cf.Executor, fn: ReplicationFn, seeds: Sequence[int],
             todo: Sequence[int]) -> dict[cf.Future[Any], int]:
     """The future of each replication in ``todo``, mapped to its index."""
-    return {executor.submit(_timed_call, fn, seeds[k]): k for k in todo}
+    from analysis.provenance import edmas_source_digest
+
+    code = edmas_source_digest()
+    return {executor.submit(_timed_call, fn, seeds[k], code): k for k in todo}
 
 
 def _collect(futures: Mapping[cf.Future[Any], int], seeds: Sequence[int], metrics: Sequence[str],
@@ -402,6 +455,11 @@ def _collect(futures: Mapping[cf.Future[Any], int], seeds: Sequence[int], metric
         k = futures[future]
         try:
             outcome = future.result()
+        except WorkerCodeError:
+            raise
+        except cf.CancelledError:  # by the executor: what a Dask client does when its scheduler goes
+            raise BatchStopped(f"the executor cancelled replication {k} (a Dask scheduler lost or "
+                               "shut down?); rerun to resume") from None
         except Exception as exc:  # noqa: BLE001 -- a worker died or its result was lost
             outcome = (None, math.nan, _describe(exc))
         record(_row(k, seeds[k], metrics, *outcome))

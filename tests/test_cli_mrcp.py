@@ -356,6 +356,43 @@ def write_package(root, monkeypatch, files: dict[str, str]) -> None:
     monkeypatch.syspath_prepend(str(root))
 
 
+def test_a_worker_that_imported_an_older_policy_stops_the_batch(tmp_path, monkeypatch):
+    """A long-lived worker keeps the policy module it imported before the file was edited (a
+    Dask worker from an earlier batch): its rows would be the old policy's under the new
+    digest, so the batch stops. A worker started after the edit is accepted."""
+    import concurrent.futures as cf
+    import functools
+    import multiprocessing
+
+    from analysis.cli import MRCP_METRICS, mrcp_replication_metrics
+    from analysis.provenance import policy_source_digest
+    from analysis.runner import RunnerError, run_replications
+    from models.mission import mission_from_dict
+
+    source = "from policies.crh import Crh\n\n\nclass Stale(Crh):\n    pass\n"
+    write_package(tmp_path / "code", monkeypatch, {"stale_policy.py": source})
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path / "code"))  # for the spawned workers
+    import stale_policy
+
+    mission = mission_from_dict({"kind": "mrcp", "space": [[0, 10], [0, 10]], "base": {"position": [5, 5]},
+                                 "targets": [{"position": [2, 3], "reward": 1, "deadline": 50},
+                                             {"position": [8, 7], "reward": 2, "deadline": 50}],
+                                 "agents": [{"start": [5, 5]}]})
+    spawn = multiprocessing.get_context("spawn")
+    replication = functools.partial(mrcp_replication_metrics, mission=mission, factory=stale_policy.Stale,
+                                    params={})
+    with cf.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        pool.submit(replication, 0).result()  # the worker imports the policy as it is now
+        (tmp_path / "code" / "stale_policy.py").write_text(source + "\n# edited\n")
+        edited = functools.partial(replication, policy_digest=policy_source_digest(stale_policy.Stale()))
+        with pytest.raises(RunnerError, match="other code of policy Stale than this process"):
+            run_replications(edited, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=pool, progress=False)
+    with cf.ProcessPoolExecutor(1, mp_context=spawn) as fresh:
+        rows = run_replications(edited, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=fresh,
+                                progress=False)
+    assert list(rows["error"]) == ["", ""]
+
+
 def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_path, monkeypatch):
     """From a folder of code (not an installation), every module of that folder the policy
     reaches is hashed, transitively, and no installed package (numpy, simpy); a module of the

@@ -348,3 +348,73 @@ def test_a_replication_that_exits_is_a_failed_row(tmp_path):
     rows = run_replications(exits, [0, 1, 2], tmp_path / "runs.csv", METRICS, progress=False)
     assert rows["error"][0] == rows["error"][2] == ""
     assert rows["error"][1].startswith("SystemExit: 3 (at test_runner.py:")
+
+
+def test_a_worker_running_other_edmas_code_stops_the_batch_and_keeps_the_rows(tmp_path, monkeypatch):
+    """A long-lived Dask worker started before an edit keeps the modules it imported: its rows
+    would mix two versions of the code, so the batch stops (here the worker threads see another
+    digest of edmas's sources than the submitting thread)."""
+    import analysis.provenance as provenance
+
+    submitter = threading.get_ident()
+    monkeypatch.setattr(provenance, "edmas_source_digest",
+                        lambda: "ours" if threading.get_ident() == submitter else "older")
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0, 1], out, METRICS, progress=False)
+    with cf.ThreadPoolExecutor(max_workers=2) as pool, pytest.raises(RunnerError) as raised:
+        run_replications(toy, [0, 1, 2, 4], out, METRICS, executor=pool, progress=False)
+    assert str(raised.value) == (f"{out}: a worker runs other edmas code than this process (its "
+                                 "sources differ: restart the workers after changing or upgrading "
+                                 "edmas); 2 finished rows kept")
+    assert [row[:2] for row in without_wall_time(out)[1:]] == [["0", "0"], ["1", "1"]]
+
+
+def test_the_edmas_source_digest_is_the_one_first_read():
+    from analysis.provenance import edmas_source_digest
+
+    assert re.fullmatch("[0-9a-f]{64}", edmas_source_digest())
+    assert edmas_source_digest() is edmas_source_digest()  # kept: the code loaded, not the files now
+
+
+def test_a_missing_output_folder_is_named(tmp_path):
+    out = tmp_path / "nofolder" / "x.csv"
+    with pytest.raises(RunnerError, match=re.escape(f"{out}: its folder {out.parent} does not exist")):
+        run_replications(toy, [0], out, METRICS, progress=False)
+
+
+def test_a_resume_without_the_config_the_rows_were_made_with_is_refused(tmp_path):
+    out = tmp_path / "cfg.csv"
+    run_replications(toy, [0, 1], out, METRICS, config={"mission": "a"}, progress=False)
+    assert (tmp_path / "cfg.json").is_file()
+    with pytest.raises(RunnerError, match=re.escape(f"{out}: was made with a configuration (cfg.json)")):
+        run_replications(toy, [0, 1], out, METRICS, progress=False)
+
+
+class _Losing(cf.Executor):
+    """An executor that cancels every task, as a Dask client does when its scheduler is lost."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        future = cf.Future()
+        future.cancel()
+        future.set_running_or_notify_cancel()
+        return future
+
+
+def test_replications_cancelled_by_the_executor_stop_the_batch_in_one_line(tmp_path):
+    # they were recorded as failed rows, "CancelledError:" with no message, one per replication left
+    out = tmp_path / "runs.csv"
+    run_replications(toy, [0], out, METRICS, progress=False)
+    with pytest.raises(RunnerError) as raised:
+        run_replications(toy, [0, 1, 2], out, METRICS, executor=_Losing(), progress=False)
+    assert re.fullmatch(re.escape(f"{out}: the executor cancelled replication ") + "[12]" + re.escape(
+        " (a Dask scheduler lost or shut down?); rerun to resume; 1 finished row kept"), str(raised.value))
+    assert [row[0] for row in without_wall_time(out)[1:]] == ["0"]
+
+
+def test_an_unknown_scheduler_host_is_named_at_once(tmp_path):
+    # it used to wait out the probe's timeout and say that none answered within 10 s
+    pytest.importorskip("distributed")
+    with pytest.raises(RunnerError, match=re.escape("tcp://no-such-host.invalid:8786: unknown host "
+                                                    "'no-such-host.invalid' (")):
+        with dask_executor("tcp://no-such-host.invalid:8786"):
+            pass
