@@ -156,8 +156,10 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
         log.setLevel(logging.CRITICAL)  # a lost scheduler's tracebacks: the batch stops in one line
         yield client.get_executor()
     finally:
-        log.setLevel(level)
-        client.close()
+        try:
+            client.close()  # which, without its scheduler, logs its own failure too
+        finally:
+            log.setLevel(level)
 
 
 def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None:
