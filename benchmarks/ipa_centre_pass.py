@@ -6,8 +6,9 @@ five-point central differences of J2 (h = 1e-6, error O(h^4)), and the gradient'
 
 Over the centre the delivery rate beta p_B(d) has its apex (a kink for an exact pass), so the
 objective's rule is cut there (``models.harvesting.PASS_CUT``), and an exact pass is among the
-curve's closest approaches that grade the distance integral (docs/ipa.md). At ranges of 1e-3
-and below what is left is the differences' own error (J2 turns on the scale of the range).
+curve's closest approaches that grade the distance integral (docs/ipa.md). At ranges of 0.005
+and below what is left is the differences' own error: over an exact pass J2 has a term like
+delta^2 log delta in the pass's offset, whose h^2 log h error the five-point rule leaves.
 
     python benchmarks/ipa_centre_pass.py            (about a minute)
 """
