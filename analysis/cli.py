@@ -554,7 +554,7 @@ def _run(args: argparse.Namespace) -> int:
     config: dict[str, Any] = {
         "mission_sha256": hashlib.sha256(repr(mission).encode()).hexdigest()}
     if mission.kind == "mrcp":
-        from analysis.provenance import policy_source_digest
+        from analysis.provenance import modules_digest, policy_modules, policy_source_digest
         from policies import policy_factory
 
         name, params, policy = _mrcp_controller(args, mission)
@@ -563,9 +563,10 @@ def _run(args: argparse.Namespace) -> int:
                       policy_source_sha256=policy_source_digest(policy))
         # the factory itself, not its name: a worker process knows only the built-in and
         # installed policies, not those registered in this one
+        modules = policy_modules(policy)
         fn = functools.partial(mrcp_replication_metrics, mission=mission,
                                factory=policy_factory(name), params=params,
-                               policy_digest=config["policy_source_sha256"])
+                               policy_code=None if modules is None else (modules, modules_digest(modules)))
     else:
         _no_crh_options(args)
         engine, dt = _engine(args, mission)
@@ -638,19 +639,19 @@ def replication_metrics(seed: int, *, mission: Any, engine: str,
 
 
 def mrcp_replication_metrics(seed: int, *, mission: Any, factory: Callable[..., Any],
-                             params: dict[str, Any], policy_digest: str | None = None
+                             params: dict[str, Any], policy_code: tuple[tuple[str, ...], str] | None = None
                              ) -> dict[str, float | int]:
     """One replication of ``edmas run`` on an MRCP mission: a fresh controller (policies keep
     state) from ``factory`` with ``params``, run with ``seed``; returns the
-    :data:`MRCP_METRICS`. Raises :class:`analysis.runner.WorkerCodeError` if the policy's code
-    loaded here is not the one of ``policy_digest`` (the submitter's ``runs.json``)."""
-    from analysis.provenance import loaded_policy_digest
+    :data:`MRCP_METRICS`. ``policy_code``: the submitter's (module names, digest) of the
+    policy's code (:func:`analysis.provenance.policy_modules`); raises
+    :class:`analysis.runner.WorkerCodeError` if those modules here give another digest."""
+    from analysis.provenance import modules_digest
     from analysis.runner import WorkerCodeError
     from models.mrcp import run_mrcp
 
     policy = factory(**params)
-    loaded = loaded_policy_digest(policy)  # at the first replication: the code imported with it
-    if policy_digest is not None and loaded != policy_digest:
+    if policy_code is not None and modules_digest(policy_code[0]) != policy_code[1]:
         raise WorkerCodeError(f"a worker runs other code of policy {type(policy).__name__} than this "
                               "process (its sources differ: restart the workers after changing it)")
     summary = run_mrcp(mission, policy, seed=seed).summary

@@ -2,9 +2,11 @@
 
 `edmas run` records the digest in ``runs.json`` (``policy_source_sha256``) and a resume into
 the same folder refuses rows recorded under another one, so that no batch mixes rows of two
-versions of a controller. A worker checks the code it has loaded against the submitting
-process's (:func:`edmas_source_digest`, :func:`loaded_policy_digest`): a long-lived Dask worker
-started before an edit keeps the modules it imported then. The files hashed are those of the policy's class and its base
+versions of a controller. A worker checks the code it runs against the submitting process's
+(:func:`edmas_source_digest`, :func:`modules_digest` of :func:`policy_modules`): a long-lived
+Dask worker started before an edit keeps the modules it imported then. Those digests name
+modules, not paths, so the same code installed elsewhere (a checkout, site-packages, another
+machine) gives the same digest, and each file is hashed as the process first read it. The files hashed are those of the policy's class and its base
 classes, and of the modules they reach through their globals (a helper imported by name, a
 module imported whole, transitively) that belong to the same code: the same package, or,
 for code imported from a folder that is not an installation directory (a checkout, a folder of
@@ -43,56 +45,78 @@ def policy_source_digest(policy: Any) -> str | None:
 
 EDMAS_PACKAGES = ("des", "models", "policies", "analysis")
 
+_first_read: dict[Path, str] = {}
+
+
+def _file_hash(path: Path) -> str:
+    """sha256 of the file as this process first read it: what it imported (a worker hashes
+    its code at its first replication, just after importing it), not what an edit made of it."""
+    if path not in _first_read:
+        _first_read[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return _first_read[path]
+
+
+def changed_since_read() -> list[Path]:
+    """The files hashed by this process whose contents have changed since: it runs them as they
+    were."""
+    return [path for path, digest in _first_read.items()
+            if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != digest]
+
 
 @cache
 def edmas_source_digest() -> str:
-    """sha256 of edmas's own sources (every ``.py`` file of :data:`EDMAS_PACKAGES`, by its path
-    within them) as this process first reads them, at its first replication for a worker, just
-    after it imported the modules: a later edit of the files does not change the code it runs,
-    and does not change this digest either."""
+    """sha256 of edmas's own sources, every ``.py`` file of :data:`EDMAS_PACKAGES` by its path
+    within them (:func:`_file_hash`)."""
     digest = hashlib.sha256()
     for package in EDMAS_PACKAGES:
         root = Path(importlib.import_module(package).__file__).resolve().parent
         for path in sorted(root.rglob("*.py")):
-            digest.update(f"{package}/{path.relative_to(root).as_posix()}\0".encode())
-            digest.update(hashlib.sha256(path.read_bytes()).digest())
+            digest.update(f"{package}/{path.relative_to(root).as_posix()}\0{_file_hash(path)}\0".encode())
     return digest.hexdigest()
 
 
-_loaded_policies: dict[type, str | None] = {}
+def policy_modules(policy: Any) -> tuple[str, ...] | None:
+    """The names of the modules whose files :func:`policy_source_files` hashes, sorted; None
+    where it is None."""
+    modules = _policy_modules(policy)
+    return None if modules is None else tuple(sorted({_name(m) for m in modules if _module_file(m)}))
 
 
-def loaded_policy_digest(policy: Any) -> str | None:
-    """:func:`policy_source_digest` of the policy's class as this process first computed it (at
-    its first replication with that class, just after importing it), for the same reason as
-    :func:`edmas_source_digest`."""
-    cls = type(policy)
-    if cls not in _loaded_policies:
-        _loaded_policies[cls] = policy_source_digest(policy)
-    return _loaded_policies[cls]
+def modules_digest(names: tuple[str, ...]) -> str:
+    """sha256 of the modules ``names`` (imported if need be) by name and :func:`_file_hash` of
+    their files: the same for the same code wherever it is installed."""
+    digest = hashlib.sha256()
+    for name in names:
+        path = _module_file(sys.modules.get(name) or importlib.import_module(name))
+        digest.update(f"{name}\0{_file_hash(path) if path else '-'}\0".encode())
+    return digest.hexdigest()
 
 
 def policy_source_files(policy: Any) -> list[Path] | None:
     """The files of the policy's class and base classes, and of the modules of their code they
     reach (the module docstring says which), sorted; None where the class itself has no source
     file (typed in at the prompt, read from '<stdin>')."""
+    modules = _policy_modules(policy)
+    if modules is None:
+        return None
+    files = {path for cls in type(policy).__mro__[:-1] if (path := _class_file(cls)) is not None}
+    files |= {path for m in modules if (path := _module_file(m)) is not None}  # a namespace package has none
+    return sorted(files)
+
+
+def _policy_modules(policy: Any) -> list[ModuleType] | None:
+    """The modules of the policy's classes (those defined in their module's file) and the
+    modules of their code these reach (:func:`_reached`); None where the policy's class has no
+    source file."""
     anchors: list[ModuleType] = []
-    files: set[Path] = set()
     for cls in type(policy).__mro__[:-1]:  # all but object
         path = _class_file(cls)
         if path is None and cls is type(policy):
             return None
-        if path is None:
-            continue
-        files.add(path)
         module = sys.modules.get(cls.__module__)
-        if module is not None and _module_file(module) == path and module not in anchors:
+        if path is not None and module is not None and _module_file(module) == path and module not in anchors:
             anchors.append(module)
-    for module in _reached(anchors):
-        path = _module_file(module)
-        if path is not None:  # a namespace package has none
-            files.add(path)
-    return sorted(files)
+    return anchors + _reached(anchors)
 
 
 def _reached(anchors: list[ModuleType]) -> list[ModuleType]:

@@ -46,6 +46,8 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
+from analysis import provenance
+
 ReplicationFn = Callable[[int], Mapping[str, float]]
 """A replication: seed -> metric name -> value. Must be picklable (module level) for processes."""
 
@@ -218,6 +220,8 @@ def _resolve(address: str, host: str, port: int) -> None:
         socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM)
     except socket.gaierror as exc:
         raise RunnerError(f"{address}: unknown host {host!r} ({exc.strerror})") from None
+    except UnicodeError as exc:  # a label longer than 63 characters
+        raise RunnerError(f"{address}: not a host name {host!r} ({exc})") from None
 
 
 def _accepts(host: str, port: int) -> bool:
@@ -290,8 +294,8 @@ def run_replications(
             else:
                 _run_in_processes(min(jobs, len(todo)), fn, seeds, todo, metrics, record)
         except BatchStopped as exc:
-            raise RunnerError(f"{out_csv}: {exc}; {len(rows)} finished row{'' if len(rows) == 1 else 's'} "
-                              "kept") from None
+            kept = f"{len(rows)} finished row{'' if len(rows) == 1 else 's'} kept"
+            raise RunnerError(f"{out_csv}: {_stale_submitter(exc)}; {kept}") from None
     final = [rows[k] for k in range(len(seeds))]
     _write_rows(out_csv, header, final)
     frame = pd.DataFrame(final, columns=header)
@@ -326,7 +330,8 @@ def load_finished(
         _check_config(out_csv, config)
     elif _config_path(out_csv).exists():
         raise RunnerError(f"{out_csv}: was made with a configuration ({_config_path(out_csv).name}); "
-                          "pass the same config, or use another output folder")
+                          "pass the same config, or use another output folder (or delete that file "
+                          "if it is not the runner's)")
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
     reader = csv.reader(text.splitlines())
@@ -347,15 +352,24 @@ def load_finished(
     return done
 
 
+def _stale_submitter(exc: BatchStopped) -> BatchStopped | str:
+    """What to say of ``exc``: if this process's own code changed on disk since it read it (a
+    long-lived session whose edmas or policy was edited between two batches), it is the one
+    out of date, not the workers that were started for this batch."""
+    changed = provenance.changed_since_read() if isinstance(exc, WorkerCodeError) else []
+    if not changed:
+        return exc
+    return (f"this process runs code as it was before an edit ({changed[0]} changed since it read "
+            "it): restart it; its workers run the files as they are now")
+
+
 def _timed_call(fn: ReplicationFn, seed: int, code: str | None = None
                 ) -> tuple[Mapping[str, float] | None, float, str]:
     """Call ``fn(seed)``; return (values, wall time in s, error). Runs inside workers, which
     first check that their edmas sources are the submitter's (``code``, its
     :func:`analysis.provenance.edmas_source_digest`)."""
     if code is not None:
-        from analysis.provenance import edmas_source_digest
-
-        if edmas_source_digest() != code:
+        if provenance.edmas_source_digest() != code:
             raise WorkerCodeError("a worker runs other edmas code than this process (its sources "
                                   "differ: restart the workers after changing or upgrading edmas)")
     start = time.perf_counter()
@@ -368,8 +382,8 @@ def _timed_call(fn: ReplicationFn, seed: int, code: str | None = None
     return values, time.perf_counter() - start, error
 
 
-LIBRARIES = ("des", "models", "policies", "analysis", "simpy", "numpy", "scipy", "pandas",
-             "matplotlib", "mpl_toolkits", "tqdm", "dask", "distributed", "tornado")
+LIBRARIES = (*provenance.EDMAS_PACKAGES, "simpy", "numpy", "scipy", "pandas", "matplotlib", "mpl_toolkits",
+             "tqdm", "dask", "distributed", "tornado")
 """The top-level packages whose frames :func:`describe_failure` does not take for the caller's."""
 
 
@@ -444,9 +458,7 @@ def _run_parallel(
 def _submit(executor: cf.Executor, fn: ReplicationFn, seeds: Sequence[int],
             todo: Sequence[int]) -> dict[cf.Future[Any], int]:
     """The future of each replication in ``todo``, mapped to its index."""
-    from analysis.provenance import edmas_source_digest
-
-    code = edmas_source_digest()
+    code = provenance.edmas_source_digest()
     return {executor.submit(_timed_call, fn, seeds[k], code): k for k in todo}
 
 

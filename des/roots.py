@@ -78,9 +78,10 @@ def trig_roots(coef: np.ndarray, period: float = 2.0 * np.pi, tol: float = 1e-7)
 
     ``coef`` holds the complex coefficients for k = -K..K (length 2K+1, Hermitian so g is real).
     Roots of z^K g(z) on the unit circle are the real roots; each is polished by Newton steps
-    on g itself. Double (tangent) roots come out as a close pair and are dropped by the
-    caller's sign test, which is what a zero-length contact should give; roots closer than
-    :data:`ROOT_MERGE` of the period are returned once. A root counts when
+    on g itself. Roots closer than :data:`ROOT_MERGE` of the period are returned once, so a
+    double (tangent) root comes out as a close pair or as one root where g keeps its sign;
+    either way the caller's sign test drops it, which is what a zero-length contact should
+    give. A root counts when
     its modulus is within ``tol`` (times K) of 1; ``tol = inf`` keeps every root's angle, for
     a caller to whom an extra angle costs nothing but a missed one does (a cluster of
     near-tangent roots lies off the circle by more than rounding).

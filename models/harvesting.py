@@ -364,7 +364,7 @@ class HarvestingSystem:
             motion = self.motions[j]
             found.append(motion.breakpoints(self.time, t))
             d = np.hypot(S[j][:, 0] - w[0], S[j][:, 1] - w[1])
-            near = d <= (PASS_CUT + 1.0 / quadrature.ORDER) * motion.speed * QUAD_PANEL  # node gaps: < panel / ORDER
+            near = d <= (PASS_CUT + 1.0 / quadrature.ORDER) * motion.speed * QUAD_PANEL  # a pass is < 1/16 panel from a node
             for k in np.flatnonzero(near & (d <= np.append(np.inf, d[:-1])) & (d < np.append(d[1:], np.inf))):
                 lo = self.time if k == 0 else nodes[k - 1]
                 hi = t if k == nodes.size - 1 else nodes[k + 1]

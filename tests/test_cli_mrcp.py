@@ -358,39 +358,77 @@ def write_package(root, monkeypatch, files: dict[str, str]) -> None:
 
 def test_a_worker_that_imported_an_older_policy_stops_the_batch(tmp_path, monkeypatch):
     """A long-lived worker keeps the policy module it imported before the file was edited (a
-    Dask worker from an earlier batch): its rows would be the old policy's under the new
-    digest, so the batch stops. A worker started after the edit is accepted."""
+    Dask worker from an earlier batch): its rows would be the old policy's, so the batch stops.
+    A worker started after the edit is accepted."""
     import concurrent.futures as cf
     import functools
     import multiprocessing
 
+    from analysis import provenance
     from analysis.cli import MRCP_METRICS, mrcp_replication_metrics
-    from analysis.provenance import policy_source_digest
+    from analysis.provenance import modules_digest, policy_modules
     from analysis.runner import RunnerError, run_replications
     from models.mission import mission_from_dict
 
+    monkeypatch.setattr(provenance, "_first_read", {})  # what other tests of this process read and edited is not this one's
     source = "from policies.crh import Crh\n\n\nclass Stale(Crh):\n    pass\n"
     write_package(tmp_path / "code", monkeypatch, {"stale_policy.py": source})
     monkeypatch.setenv("PYTHONPATH", str(tmp_path / "code"))  # for the spawned workers
     import stale_policy
 
+    names = policy_modules(stale_policy.Stale())
+    assert "stale_policy" in names and "policies.crh" in names
     mission = mission_from_dict({"kind": "mrcp", "space": [[0, 10], [0, 10]], "base": {"position": [5, 5]},
                                  "targets": [{"position": [2, 3], "reward": 1, "deadline": 50},
                                              {"position": [8, 7], "reward": 2, "deadline": 50}],
                                  "agents": [{"start": [5, 5]}]})
     spawn = multiprocessing.get_context("spawn")
-    replication = functools.partial(mrcp_replication_metrics, mission=mission, factory=stale_policy.Stale,
-                                    params={})
     with cf.ProcessPoolExecutor(1, mp_context=spawn) as pool:
-        pool.submit(replication, 0).result()  # the worker imports the policy as it is now
+        before = pool.submit(modules_digest, names).result()  # the worker imports and reads them now
         (tmp_path / "code" / "stale_policy.py").write_text(source + "\n# edited\n")
-        edited = functools.partial(replication, policy_digest=policy_source_digest(stale_policy.Stale()))
+        after = modules_digest(names)  # this process reads the file first now
+        assert after != before
+        replication = functools.partial(mrcp_replication_metrics, mission=mission, factory=stale_policy.Stale,
+                                        params={}, policy_code=(names, after))
         with pytest.raises(RunnerError, match="other code of policy Stale than this process"):
-            run_replications(edited, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=pool, progress=False)
+            run_replications(replication, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=pool, progress=False)
     with cf.ProcessPoolExecutor(1, mp_context=spawn) as fresh:
-        rows = run_replications(edited, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=fresh,
+        rows = run_replications(replication, [1, 2], tmp_path / "runs.csv", MRCP_METRICS, executor=fresh,
                                 progress=False)
     assert list(rows["error"]) == ["", ""]
+
+
+def test_the_workers_policy_digest_names_modules_not_paths(tmp_path):
+    """The same plug-in in two folders (a checkout here, an installation on a worker) gives the
+    same digest: it hashes module names and contents; the resume digest of runs.json hashes files."""
+    import subprocess
+    import sys
+
+    probe = ("import sys; sys.path.insert(0, sys.argv[1]); import plug; "
+             "from analysis.provenance import modules_digest, policy_modules; "
+             "print(modules_digest(policy_modules(plug.Mine())))")
+    digests = []
+    for folder in ("aaa", "zzz/deeper"):
+        (tmp_path / folder).mkdir(parents=True)
+        (tmp_path / folder / "plug.py").write_text("from policies.crh import Crh\n\n\nclass Mine(Crh):\n    pass\n")
+        digests.append(subprocess.run([sys.executable, "-c", probe, str(tmp_path / folder)], check=True,
+                                      capture_output=True, text=True).stdout)
+    assert digests[0] == digests[1] and len(digests[0].strip()) == 64
+
+
+def test_a_module_is_hashed_as_first_read(tmp_path, monkeypatch):
+    """A helper shared by two policies and edited between their batches is hashed as the
+    process first read it, so the second policy's batch on a long-lived worker is refused too."""
+    from analysis import provenance
+
+    monkeypatch.setattr(provenance, "_first_read", {})  # what other tests of this process read and edited is not this one's
+    write_package(tmp_path, monkeypatch, {"shared_helper.py": "COST = 1\n"})
+    import shared_helper  # noqa: F401
+
+    first = provenance.modules_digest(("shared_helper",))
+    (tmp_path / "shared_helper.py").write_text("COST = 2\n")
+    assert provenance.modules_digest(("shared_helper",)) == first
+    assert (tmp_path / "shared_helper.py").resolve() in provenance.changed_since_read()
 
 
 def test_the_digest_hashes_the_policy_s_own_code_and_no_installed_package(tmp_path, monkeypatch):

@@ -356,6 +356,7 @@ def test_a_worker_running_other_edmas_code_stops_the_batch_and_keeps_the_rows(tm
     digest of edmas's sources than the submitting thread)."""
     import analysis.provenance as provenance
 
+    monkeypatch.setattr(provenance, "_first_read", {})  # no file of this process changed
     submitter = threading.get_ident()
     monkeypatch.setattr(provenance, "edmas_source_digest",
                         lambda: "ours" if threading.get_ident() == submitter else "older")
@@ -369,11 +370,33 @@ def test_a_worker_running_other_edmas_code_stops_the_batch_and_keeps_the_rows(tm
     assert [row[:2] for row in without_wall_time(out)[1:]] == [["0", "0"], ["1", "1"]]
 
 
-def test_the_edmas_source_digest_is_the_one_first_read():
-    from analysis.provenance import edmas_source_digest
+def test_the_edmas_source_digest_follows_the_code_not_where_it_is(tmp_path):
+    """A copy of edmas elsewhere (another checkout, an installation on a worker) gives the same
+    digest; an edit of any file of it gives another."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from analysis.provenance import EDMAS_PACKAGES, edmas_source_digest
+
+    root = Path(__file__).resolve().parents[1]
+    for package in EDMAS_PACKAGES:
+        shutil.copytree(root / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    probe = "from analysis.provenance import edmas_source_digest; print(edmas_source_digest())"
+
+    def digest_of_copy() -> str:
+        env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+        out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, check=True,
+                             capture_output=True, text=True).stdout.strip()
+        return out
 
     assert re.fullmatch("[0-9a-f]{64}", edmas_source_digest())
     assert edmas_source_digest() is edmas_source_digest()  # kept: the code loaded, not the files now
+    assert digest_of_copy() == edmas_source_digest()
+    with open(tmp_path / "des" / "roots.py", "a") as fh:
+        fh.write("# edited\n")
+    assert digest_of_copy() != edmas_source_digest()
 
 
 def test_a_missing_output_folder_is_named(tmp_path):
@@ -418,3 +441,23 @@ def test_an_unknown_scheduler_host_is_named_at_once(tmp_path):
                                                     "'no-such-host.invalid' (")):
         with dask_executor("tcp://no-such-host.invalid:8786"):
             pass
+
+
+def test_a_submitter_whose_own_code_changed_is_told_so(tmp_path, monkeypatch):
+    """In a long-lived session edited between two batches, the fresh workers read the new files
+    and this process still runs the old ones: the message names this process, not the workers."""
+    import analysis.provenance as provenance
+
+    source = tmp_path / "edited.py"
+    source.write_text("A = 1\n")
+    monkeypatch.setattr(provenance, "_first_read", {})
+    provenance._file_hash(source.resolve())
+    source.write_text("A = 2\n")
+    submitter = threading.get_ident()
+    monkeypatch.setattr(provenance, "edmas_source_digest",
+                        lambda: "ours" if threading.get_ident() == submitter else "newer")
+    with cf.ThreadPoolExecutor(max_workers=1) as pool, pytest.raises(RunnerError) as raised:
+        run_replications(toy, [0], tmp_path / "runs.csv", METRICS, executor=pool, progress=False)
+    assert str(raised.value) == (f"{tmp_path / 'runs.csv'}: this process runs code as it was before an edit "
+                                 f"({source.resolve()} changed since it read it): restart it; its workers run "
+                                 "the files as they are now; 0 finished rows kept")
