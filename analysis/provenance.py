@@ -2,16 +2,18 @@
 
 `edmas run` records the digest in ``runs.json`` (``policy_source_sha256``) and a resume into
 the same folder refuses rows recorded under another one, so that no batch mixes rows of two
-versions of a controller. A worker checks the code it runs against the submitting process's
-(:func:`edmas_source_digest`, :func:`modules_digest` of :func:`policy_modules`): a long-lived
-Dask worker started before an edit keeps the modules it imported then. Those digests name
-modules, not paths, so the same code installed elsewhere (a checkout, site-packages, another
-machine) gives the same digest, and each file is hashed as the process first read it. The files hashed are those of the policy's class and its base
+versions of a controller. The files hashed are those of the policy's class and its base
 classes, and of the modules they reach through their globals (a helper imported by name, a
 module imported whole, transitively) that belong to the same code: the same package, or,
 for code imported from a folder that is not an installation directory (a checkout, a folder of
 scripts), any module of that folder. Installed third-party packages (numpy, simpy) are not
 hashed: their versions, not their files, are what a user changes.
+
+A worker checks the code it runs against the submitting process's (:func:`edmas_source_digest`,
+:func:`modules_digest` of :func:`policy_modules`): a long-lived Dask worker started before an
+edit keeps the modules it imported then. Those digests name modules, not paths, so the same
+code installed elsewhere (a checkout, site-packages, another machine) gives the same digest;
+each file is hashed as the process first read it.
 """
 
 from __future__ import annotations

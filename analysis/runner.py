@@ -368,10 +368,9 @@ def _timed_call(fn: ReplicationFn, seed: int, code: str | None = None
     """Call ``fn(seed)``; return (values, wall time in s, error). Runs inside workers, which
     first check that their edmas sources are the submitter's (``code``, its
     :func:`analysis.provenance.edmas_source_digest`)."""
-    if code is not None:
-        if provenance.edmas_source_digest() != code:
-            raise WorkerCodeError("a worker runs other edmas code than this process (its sources "
-                                  "differ: restart the workers after changing or upgrading edmas)")
+    if code is not None and provenance.edmas_source_digest() != code:
+        raise WorkerCodeError("a worker runs other edmas code than this process (its sources "
+                              "differ: restart the workers after changing or upgrading edmas)")
     start = time.perf_counter()
     try:
         values, error = fn(seed), ""
