@@ -130,9 +130,10 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
     """A :class:`concurrent.futures.Executor` on the Dask cluster whose scheduler listens at
     ``address`` (e.g. ``tcp://10.0.0.5:8786``, as ``dask scheduler`` prints it); the client is
     closed on exit. The workers must be able to import edmas: install it where they run.
-    If no worker is connected yet, one line on stderr says so (the scheduler would hold the
-    replications silently); the batch still waits for workers, with no time limit, since they
-    may start later (e.g. once a job queue grants them).
+    If no worker is connected when the first replication is submitted, one line on stderr says
+    so (the scheduler would hold the replications silently); the batch still waits for
+    workers, with no time limit, since they may start later (e.g. once a job queue grants
+    them).
     Raises :class:`RunnerError` if the address is malformed (:func:`check_scheduler_address`),
     Dask is not installed or the scheduler cannot be reached within ``timeout`` seconds
     (default :data:`SCHEDULER_TIMEOUT`)."""
@@ -152,16 +153,34 @@ def dask_executor(address: str, timeout: float | None = None) -> Iterator[cf.Exe
     log = logging.getLogger("distributed.client")
     level = log.level
     try:
-        if not client.nthreads():
-            print(f"edmas: waiting for Dask workers at {address} (none connected yet)",
-                  file=sys.stderr, flush=True)
         log.setLevel(logging.CRITICAL)  # a lost scheduler's tracebacks: the batch stops in one line
-        yield client.get_executor()
+        yield _DaskExecutor(client, address)
     finally:
         try:
             client.close()  # which, without its scheduler, logs its own failure too
         finally:
             log.setLevel(level)
+
+
+class _DaskExecutor(cf.Executor):
+    """The Dask client's executor, which says at its first submission if no worker is connected
+    (so that an experiment that submits nothing says nothing)."""
+
+    def __init__(self, client: Any, address: str) -> None:
+        self._client, self._address = client, address
+        self._executor = client.get_executor()
+        self._checked = False
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> cf.Future[Any]:
+        if not self._checked:
+            self._checked = True
+            if not self._client.nthreads():
+                print(f"edmas: waiting for Dask workers at {self._address} (none connected yet)",
+                      file=sys.stderr, flush=True)
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, **kwargs: Any) -> None:
+        self._executor.shutdown(wait=wait, **kwargs)
 
 
 def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None:

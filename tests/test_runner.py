@@ -294,11 +294,12 @@ def test_a_scheduler_without_workers_says_so_and_the_batch_waits_for_them(tmp_pa
                                    dashboard_address=None) as cluster,
           dask_executor(cluster.scheduler_address) as executor):
         address = cluster.scheduler_address
-        assert capsys.readouterr().err == (f"edmas: waiting for Dask workers at {address} "
-                                           "(none connected yet)\n")
+        assert capsys.readouterr().err == ""  # nothing submitted yet (an experiment may submit nothing)
         batch = caller.submit(run_replications, toy, [0, 1], tmp_path / "runs.csv", METRICS,
                               executor=executor, progress=False)
         time.sleep(0.5)
+        assert capsys.readouterr().err == (f"edmas: waiting for Dask workers at {address} "
+                                           "(none connected yet)\n")
         assert not batch.done()
         cluster.scale(1)
         assert list(batch.result(timeout=60)["error"]) == ["", ""]
