@@ -170,6 +170,24 @@ def test_a_point_target_is_collected_at_its_point_whichever_way_the_agent_came(l
         assert any((x, y) == (5.0, 5.0) for _, x, y in r.paths[0])  # the leg after it starts on it
 
 
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10**6), targets=st.integers(1, 6), agents=st.integers(1, 2),
+       lookahead=st.integers(1, 2), grid=st.booleans())
+def test_every_point_target_is_collected_at_its_point(seed, targets, agents, lookahead, grid):
+    # the leg after a collection starts on the target itself, whatever the geometry (integer
+    # grids make exact distance ties); nothing is collected twice
+    rng = np.random.default_rng(seed)
+    xy = rng.integers(0, 10, (targets, 2)).astype(float) if grid else rng.uniform(0, 10, (targets, 2))
+    data = {"kind": "mrcp", "space": [[0, 10], [0, 10]], "base": {"position": [5, 5]},
+            "targets": [{"position": p.tolist(), "reward": 1.0, "deadline": 1000.0} for p in xy],
+            "agents": [{"start": [5, 5]}] * agents}
+    run = run_mrcp(mission_from_dict(data), make_policy("crh", lookahead=lookahead))
+    collected = run.events[run.events["kind"] == "collected"]
+    assert sorted(collected["target"]) == list(range(targets))
+    for time, i, j in zip(collected["time"], collected["target"], collected["agent"]):
+        assert any(t == time and (x, y) == tuple(xy[i]) for t, x, y in run.paths[j]), (i, j, time)
+
+
 @pytest.mark.parametrize("x, y, appears", [(10, 30, 100), (50, 90, 300), (90, 10, 500), (10, 90, 500)])
 def test_a_late_target_in_a_searched_cell_is_collected_before_the_horizon(x, y, appears):
     # positions where the agent, having sensed the target's cell before it appeared, went
