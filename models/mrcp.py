@@ -390,6 +390,13 @@ class MrcpSystem:
         self._alarm = (max(t, soonest, math.nextafter(self.now, math.inf)), kind)
         self.replan({"alarm"})
 
+    def cancel_alarm(self) -> None:
+        """Command: drop the pending alarm, if any: a decision that sets none supersedes the
+        last one's (which would otherwise bring a decision with nothing to decide)."""
+        if self._alarm is not None:
+            self._alarm = None
+            self.replan({"alarm"})
+
     _alarm: tuple[float, str] | None = None
 
     # -- predictions ------------------------------------------------------------------------------

@@ -482,3 +482,5 @@ class Crh:
                 self.system.set_alarm(view.time + self.params.period, "horizon")
         elif np.isfinite(arrival):
             self.system.set_alarm(view.time + arrival, "horizon")
+        else:  # nothing to wait for: the last decision's watchdog (decide) would only repeat this one
+            self.system.cancel_alarm()

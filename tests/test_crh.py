@@ -410,3 +410,20 @@ def test_joint_headings_beyond_the_cap_with_active_headings_suggest_fewer_agents
     many = dataclasses.replace(m, agents=(RewardAgentSpec((50.0, 50.0)),) * 40)
     with pytest.raises(ValueError, match=r"^headings: about 1e19 joint headings of 40 agents"):
         run_mrcp(many, Crh(lookahead=1))  # 3^40: the count is not printed digit by digit
+
+
+@pytest.mark.parametrize("lookahead", [1, 2, 3])
+def test_no_empty_decision_after_the_last_collection(lookahead):
+    # each decision whose h_k = H_k ends in a collection sets a watchdog alarm just after it; the
+    # one after the last collection brought a decision with nothing to decide (the agents were
+    # already sent home), counted in `replans`: now the decision that sends them home drops it
+    from models.mission import mission_from_dict
+
+    data = {"kind": "mrcp", "space": [[0, 10], [0, 10]], "base": {"position": [5, 5]},
+            "targets": [{"position": p, "reward": 1.0, "deadline": 100.0} for p in ([2, 3], [8, 7], [1, 9])],
+            "agents": [{"start": [5, 5]}]}
+    policy = Crh(lookahead=lookahead)
+    run = run_mrcp(mission_from_dict(data), policy)
+    kinds = list(run.events["kind"])
+    assert kinds == ["collected", "collected", "collected", "home", "mission-end"]
+    assert run.summary["replans"] == policy.replans == 4  # at t = 0 and at each collection
