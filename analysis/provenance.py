@@ -38,11 +38,15 @@ def policy_source_digest(policy: Any) -> str | None:
     if files is None:
         return None
     if len(files) == 1:
-        return hashlib.sha256(files[0].read_bytes()).hexdigest()
+        return _sha256(files[0])
     digest = hashlib.sha256()
     for path in files:
-        digest.update(hashlib.sha256(path.read_bytes()).digest())
+        digest.update(bytes.fromhex(_sha256(path)))
     return digest.hexdigest()
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 EDMAS_PACKAGES = ("des", "models", "policies", "analysis")
@@ -54,15 +58,14 @@ def _file_hash(path: Path) -> str:
     """sha256 of the file as this process first read it: what it imported (a worker hashes
     its code at its first replication, just after importing it), not what an edit made of it."""
     if path not in _first_read:
-        _first_read[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        _first_read[path] = _sha256(path)
     return _first_read[path]
 
 
 def changed_since_read() -> list[Path]:
     """The files hashed by this process whose contents have changed since: it runs them as they
     were."""
-    return [path for path, digest in _first_read.items()
-            if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != digest]
+    return [path for path, digest in _first_read.items() if not path.is_file() or _sha256(path) != digest]
 
 
 @cache

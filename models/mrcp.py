@@ -65,11 +65,16 @@ near 1e-15, and an alarm at H_k, or at now (coincident targets: H_k below the cl
 spacing), would bring decision after decision without time advancing (a Zeno execution)."""
 
 
+def crossing_time(mission: MrcpMissionSpec) -> float:
+    """The time ``mission``'s fastest agent takes to fly the space's larger side."""
+    (x0, x1), (y0, y1) = mission.space
+    return max(x1 - x0, y1 - y0) / max(agent.speed for agent in mission.agents)
+
+
 def shortest_alarm(mission: MrcpMissionSpec) -> float:
     """The shortest action horizon of ``mission``: the time its fastest agent takes to fly
     :data:`MIN_ALARM` of the space's larger side."""
-    (x0, x1), (y0, y1) = mission.space
-    return MIN_ALARM * max(x1 - x0, y1 - y0) / max(agent.speed for agent in mission.agents)
+    return MIN_ALARM * crossing_time(mission)
 
 
 MAX_PERIOD_FLIGHT = 1e12
@@ -81,7 +86,7 @@ grow until their squares overflow (1e154 and up) and the event times become NaN.
 def longest_period(mission: MrcpMissionSpec) -> float:
     """The longest re-solving period of a time-driven controller on ``mission``
     (:data:`MAX_PERIOD_FLIGHT`)."""
-    return MAX_PERIOD_FLIGHT * shortest_alarm(mission) / MIN_ALARM
+    return MAX_PERIOD_FLIGHT * crossing_time(mission)
 
 
 def rank(event: Event) -> int:
